@@ -1,0 +1,180 @@
+"""The crowd RLModule on synthetic observation batches laid out exactly as crowd spec §3 (no Ray started)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("ray.rllib")
+gym = pytest.importorskip("gymnasium")
+
+from ray.rllib.core.columns import Columns  # noqa: E402
+
+from crowdgrid.policies.crowd_module import CrowdAttentionGRUModule, count_parameters  # noqa: E402
+
+pytestmark = pytest.mark.rllib
+
+N_O, K = 20, 5
+PAD = 15.0
+
+
+def _space(k: int = K) -> gym.spaces.Dict:
+    inf = np.inf
+    return gym.spaces.Dict(
+        {
+            "robot_node": gym.spaces.Box(-inf, inf, (1, 7), np.float32),
+            "temporal_edges": gym.spaces.Box(-inf, inf, (1, 2), np.float32),
+            "spatial_edges": gym.spaces.Box(-inf, inf, (N_O, 2 * (k + 1)), np.float32),
+            "conformity_scores": gym.spaces.Box(0.0, 1.0, (N_O, k), np.float32),
+            "visible_masks": gym.spaces.Box(0.0, 1.0, (N_O,), np.float32),
+            "detected_human_num": gym.spaces.Box(0.0, float(N_O), (1,), np.float32),
+        }
+    )
+
+
+def _module(**cfg) -> CrowdAttentionGRUModule:
+    torch.manual_seed(0)
+    return CrowdAttentionGRUModule(
+        observation_space=_space(),
+        action_space=gym.spaces.Box(-np.inf, np.inf, (2,), np.float32),
+        model_config=cfg,
+    )
+
+
+def _obs(rng: np.random.Generator, n_visible: list[int], T: int = 1) -> dict[str, np.ndarray]:
+    """A (B, T) batch: env b has n_visible[b] humans in the first rows, the rest padded as the env pads."""
+    B = len(n_visible)
+    se = np.full((B, T, N_O, 2 * (K + 1)), PAD, np.float32)
+    cs = np.zeros((B, T, N_O, K), np.float32)
+    vm = np.zeros((B, T, N_O), np.float32)
+    for b, n in enumerate(n_visible):
+        cur = rng.uniform(-5, 5, (T, n, 1, 2))
+        vel = rng.uniform(-1, 1, (T, n, 1, 2))
+        steps = np.arange(K + 1)[None, None, :, None] * 0.25
+        se[b, :, :n] = (cur + steps * vel).reshape(T, n, 2 * (K + 1))
+        cs[b, :, :n] = rng.uniform(0, 1, (T, n, K))
+        vm[b, :, :n] = 1.0
+    node = np.zeros((B, T, 1, 7), np.float32)
+    node[..., 0:2] = rng.uniform(-6, 6, (B, T, 1, 2))
+    node[..., 2] = 0.3
+    node[..., 3:5] = rng.uniform(-6, 6, (B, T, 1, 2))
+    node[..., 5] = 1.0
+    node[..., 6] = np.pi / 2
+    return {
+        "robot_node": node,
+        "temporal_edges": rng.uniform(-1, 1, (B, T, 1, 2)).astype(np.float32),
+        "spatial_edges": se,
+        "conformity_scores": cs,
+        "visible_masks": vm,
+        "detected_human_num": vm.sum(-1, keepdims=True),
+    }
+
+
+def _run(m: CrowdAttentionGRUModule, obs: dict[str, np.ndarray], h: torch.Tensor | None = None):
+    o = {k: torch.as_tensor(v) for k, v in obs.items()}
+    B = obs["robot_node"].shape[0]
+    batch = {Columns.OBS: o, Columns.STATE_IN: {"h": torch.zeros(B, m.gru_hidden) if h is None else h}}
+    with torch.no_grad():
+        out = m.forward_train(batch)
+        v = m.compute_values(batch, out[Columns.EMBEDDINGS])
+        c = m.compute_cost_values(batch)
+    return out[Columns.ACTION_DIST_INPUTS], v, c, out[Columns.STATE_OUT]["h"]
+
+
+@pytest.mark.parametrize("cost_critic", ["separate", "shared"])
+def test_forward_0_1_20_visible_padded_rows_do_not_matter(cost_critic):
+    m = _module(cost_critic=cost_critic)
+    rng = np.random.default_rng(0)
+    obs = _obs(rng, [0, 1, 20, 7])
+    ref = _run(m, obs)
+    assert ref[0].shape == (4, 1, 4) and ref[1].shape == (4, 1) and ref[2].shape == (4, 1)
+    assert ref[3].shape == (4, 128)
+    for t in ref:
+        assert torch.isfinite(t).all()
+    # Overwrite every padded row (positions and radii) with garbage: nothing may change.
+    junk = {k: v.copy() for k, v in obs.items()}
+    pad = junk["visible_masks"] < 0.5
+    junk["spatial_edges"][pad] = rng.normal(0, 100, junk["spatial_edges"][pad].shape)
+    junk["conformity_scores"][pad] = rng.uniform(0, 1, junk["conformity_scores"][pad].shape)
+    for a, b in zip(ref, _run(m, junk)):
+        assert torch.equal(a, b)
+    # A visible row does matter (the module is not ignoring humans).
+    moved = {k: v.copy() for k, v in obs.items()}
+    moved["spatial_edges"][1, 0, 0, :] += 1.0
+    out = _run(m, moved)
+    assert not torch.allclose(out[0][1], ref[0][1]) and not torch.allclose(out[2][1], ref[2][1])
+    assert torch.equal(out[0][0], ref[0][0])  # other batch rows untouched
+
+
+def test_visible_rows_are_permutation_invariant():
+    m = _module()
+    rng = np.random.default_rng(1)
+    obs = _obs(rng, [20, 5])
+    ref = _run(m, obs)
+    perm = {k: v.copy() for k, v in obs.items()}
+    p20, p5 = rng.permutation(20), rng.permutation(5)
+    for key in ("spatial_edges", "conformity_scores"):
+        perm[key][0, 0] = obs[key][0, 0][p20]
+        perm[key][1, 0, :5] = obs[key][1, 0][p5]
+    for a, b in zip(ref, _run(m, perm)):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+def test_zero_visible_humans_output_depends_only_on_robot():
+    m = _module()
+    rng = np.random.default_rng(2)
+    obs = _obs(rng, [0, 0])
+    obs["robot_node"][1] = obs["robot_node"][0]
+    obs["temporal_edges"][1] = obs["temporal_edges"][0]
+    obs["spatial_edges"][1] = 0.0  # different padding values in the empty env
+    a = _run(m, obs)
+    for t in a:
+        assert torch.equal(t[0], t[1])
+
+
+def test_sequence_training_matches_stepwise_inference():
+    """forward_train on a (B, T) chunk equals T inference steps threading STATE_OUT -> STATE_IN."""
+    m = _module()
+    rng = np.random.default_rng(3)
+    obs = _obs(rng, [3, 20], T=6)
+    full = _run(m, obs)
+    h = torch.zeros(2, m.gru_hidden)
+    for t in range(6):
+        step = {k: v[:, t : t + 1] for k, v in obs.items()}
+        with torch.no_grad():
+            out = m.forward_inference(
+                {Columns.OBS: {k: torch.as_tensor(v) for k, v in step.items()}, Columns.STATE_IN: {"h": h}}
+            )
+        torch.testing.assert_close(out[Columns.ACTION_DIST_INPUTS][:, 0], full[0][:, t], atol=1e-5, rtol=1e-5)
+        h = out[Columns.STATE_OUT]["h"]
+    torch.testing.assert_close(h, full[3], atol=1e-5, rtol=1e-5)
+    assert m.get_initial_state()["h"].shape == (128,)
+
+
+def test_radii_flag_and_parameter_count():
+    with_r, without = _module(), _module(use_radii=False)
+    obs = _obs(np.random.default_rng(4), [4])
+    changed = {k: v.copy() for k, v in obs.items()}
+    changed["conformity_scores"][0, 0, :4] = 0.9
+    assert not torch.equal(_run(with_r, obs)[0], _run(with_r, changed)[0])
+    assert torch.equal(_run(without, obs)[0], _run(without, changed)[0])  # rl_no_aci ignores radii
+    n = count_parameters(with_r)
+    assert n["total"] == n["policy"] + n["cost_critic"] and n["cost_critic"] > 0
+    assert n["total"] > count_parameters(without)["total"]
+    # Fixed std 1 by default (seed), learnable on request.
+    assert torch.equal(_run(with_r, obs)[0][..., 2:], torch.zeros(1, 1, 2))
+    assert any(name == "log_std" for name, _ in _module(learn_log_std=True).named_parameters())
+
+
+def test_bad_config_raises_value_error():
+    with pytest.raises(ValueError, match="use_radii"):
+        CrowdAttentionGRUModule(
+            observation_space=_space(k=0), action_space=gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        )
+    with pytest.raises(ValueError, match="embed_dim"):
+        _module(embed_dim=30, num_heads=4)
+    with pytest.raises(ValueError, match="unknown crowd-module keys"):
+        _module(gru_hiden=64)
+    with pytest.raises(ValueError, match="cost_critic"):
+        _module(cost_critic="twin")
