@@ -1,0 +1,371 @@
+"""Prediction + online conformal uncertainty for the crowd env, batched over (env, human, step).
+
+Implements ``crowd.md`` §3 and the companion spec ``uncertainty_and_safety.md`` §1–§2.3 (score-space DtACI
+of GenSafeNav, Yao et al., CoRL 2025). The crowd env calls, at step 7 of its step loop (after respawns):
+
+``pipeline.respawn(mask)`` → ``pipeline.observe(positions, visible, rng)`` → reads ``predictions``,
+``prediction_valid`` and ``radius``.
+
+``observe`` does, for every (env b, human slot h):
+
+1. score the k-step-old predictions, ε_{h,k}(t) = ‖p_h(t) − p̂_{h,k}(t−k)‖, valid only if h was visible at
+   t − k and at t with no respawn (or env reset) in between;
+2. update the (h, k) conformal estimator with the valid scores (DtACI: M = 3 experts γ = (0.05, 0.1, 0.2) m,
+   σ = 1e-3, η = 2.72; ``"aci"``: the single-expert quantile tracker of §2.4, γ = 0.1 m);
+3. append p_h(t) to the 5-step history (masked if invisible);
+4. predict p̂_{h,k}(t), k = 1..K, for the visible humans, and publish r_{h,k}(t) = clip(δ, 0, 1) m;
+5. store prediction and radius for scoring k steps later.
+
+The seed (spec §1) cleared histories only on a global reset; here an env's history and estimators are cleared
+on its own reset (auto-reset included) and a human's on its respawn.
+
+``scores``, ``score_valid`` and ``covered`` expose step 1 (``covered``: ε ≤ the radius published with that
+prediction at t − k), for coverage diagnostics. All state lives in one :class:`UncertaintyState`.
+The CV + DtACI path is three small Numba kernels (no per-human Python loops).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from crowdgrid.envs.prediction import HISTORY_LENGTH, PREDICTOR_NAMES, make_predictor
+
+__all__ = ["UNCERTAINTY_NAMES", "UncertaintyPipeline", "UncertaintyState"]
+
+UNCERTAINTY_NAMES = ("dtaci", "aci", "none")
+_DTACI_GAMMAS = (0.05, 0.1, 0.2)  # [m], GenSafeNav's expert step sizes
+_ACI_GAMMAS = (0.1,)  # [m], single expert = quantile tracker (spec §2.4)
+_SIGMA = 1e-3
+_ETA = 2.72
+_CLIP = (0.0, 1.0)  # output radius bounds [m]
+
+
+@dataclass(slots=True)
+class UncertaintyState:
+    """Everything the pipeline remembers, batched over B envs and N human slots (K steps, M experts)."""
+
+    history: np.ndarray  # (B, N, 5, 2) [m] world positions at t-4..t
+    history_mask: np.ndarray  # (B, N, 5) bool, observed
+    past_predictions: np.ndarray  # (B, N, K, K, 2) [m]; [:, :, a] = prediction made a+1 steps ago
+    past_radius: np.ndarray  # (B, N, K, K) [m]; radii published with those predictions
+    past_valid: np.ndarray  # (B, N, K) bool; prediction made a+1 steps ago exists and is still scorable
+    delta: np.ndarray  # (B, N, K, M) [m] expert radii (unclipped)
+    weights: np.ndarray  # (B, N, K, M) expert weights (sum 1)
+    index: np.ndarray  # (B, N, K) int64 sampled expert j
+    predictions: np.ndarray  # (B, N, K, 2) [m] current predictions
+    prediction_valid: np.ndarray  # (B, N) bool
+    radius: np.ndarray  # (B, N, K) [m] current conformal radii (0 where invalid)
+    scores: np.ndarray  # (B, N, K) [m] last realised errors ε_{h,k}(t)
+    score_valid: np.ndarray  # (B, N, K) bool
+    covered: np.ndarray  # (B, N, K) bool, ε ≤ radius published at t-k
+
+
+@njit(cache=True)
+def _score_update_append(
+    positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
+    gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
+    history, history_mask, scores, score_valid, covered,
+):  # fmt: skip
+    B, N, K = past_valid.shape
+    M = gammas.shape[0]
+    H = history.shape[2]
+    loss = np.empty(M)
+    for b in range(B):
+        for h in range(N):
+            vis = visible[b, h]
+            px = positions[b, h, 0]
+            py = positions[b, h, 1]
+            for k in range(K):
+                ok = vis and past_valid[b, h, k]
+                score_valid[b, h, k] = ok
+                if not ok:
+                    scores[b, h, k] = 0.0
+                    covered[b, h, k] = False
+                    continue
+                dx = px - past_predictions[b, h, k, k, 0]
+                dy = py - past_predictions[b, h, k, k, 1]
+                eps = np.sqrt(dx * dx + dy * dy)
+                scores[b, h, k] = eps
+                covered[b, h, k] = eps <= past_radius[b, h, k, k]
+                if not do_update:
+                    continue
+                wsum = 0.0
+                for m in range(M):
+                    d = delta[b, h, k, m]
+                    u = eps - d
+                    pos = u if u > 0.0 else 0.0
+                    neg = -u if u < 0.0 else 0.0
+                    if loss_seed:
+                        loss[m] = alpha * pos + (1.0 - alpha) * neg
+                    else:
+                        loss[m] = (1.0 - alpha) * pos + alpha * neg
+                    err = 1.0 if eps > d else 0.0
+                    delta[b, h, k, m] = d + gammas[m] * (err - alpha)
+                    w = weights[b, h, k, m] * np.exp(-eta * loss[m])
+                    weights[b, h, k, m] = w
+                    wsum += w
+                total = 0.0
+                for m in range(M):
+                    w = (1.0 - sigma) * weights[b, h, k, m] / wsum + sigma / M
+                    weights[b, h, k, m] = w
+                    total += w
+                u01 = uniforms[b, h, k]
+                acc = 0.0
+                j = M - 1
+                for m in range(M):
+                    acc += weights[b, h, k, m] / total
+                    if acc > u01:
+                        j = m
+                        break
+                index[b, h, k] = j
+            for s in range(H - 1):
+                history[b, h, s, 0] = history[b, h, s + 1, 0]
+                history[b, h, s, 1] = history[b, h, s + 1, 1]
+                history_mask[b, h, s] = history_mask[b, h, s + 1]
+            history[b, h, H - 1, 0] = px
+            history[b, h, H - 1, 1] = py
+            history_mask[b, h, H - 1] = vis
+
+
+@njit(cache=True)
+def _cv_predict(history, history_mask, dt, out):
+    B, N, H = history_mask.shape
+    K = out.shape[2]
+    for b in range(B):
+        for h in range(N):
+            cx = history[b, h, H - 1, 0]
+            cy = history[b, h, H - 1, 1]
+            vx = 0.0
+            vy = 0.0
+            if history_mask[b, h, H - 1] and history_mask[b, h, H - 2]:
+                vx = cx - history[b, h, H - 2, 0]
+                vy = cy - history[b, h, H - 2, 1]
+            for k in range(K):
+                out[b, h, k, 0] = cx + (k + 1) * vx
+                out[b, h, k, 1] = cy + (k + 1) * vy
+
+
+@njit(cache=True)
+def _publish_store(
+    predictions, prediction_valid, delta, weights, index, mode_mean, has_uncertainty, lo, hi,
+    radius, past_predictions, past_radius, past_valid,
+):  # fmt: skip
+    B, N, K, M = delta.shape
+    for b in range(B):
+        for h in range(N):
+            valid = prediction_valid[b, h]
+            for k in range(K):
+                r = 0.0
+                if has_uncertainty:
+                    if mode_mean:
+                        wsum = 0.0
+                        acc = 0.0
+                        for m in range(M):
+                            wsum += weights[b, h, k, m]
+                            acc += weights[b, h, k, m] * delta[b, h, k, m]
+                        r = acc / wsum
+                    else:
+                        r = delta[b, h, k, index[b, h, k]]
+                    r = min(max(r, lo), hi)
+                radius[b, h, k] = r if valid else 0.0
+            for a in range(K - 1, 0, -1):
+                past_valid[b, h, a] = past_valid[b, h, a - 1]
+                for k in range(K):
+                    past_radius[b, h, a, k] = past_radius[b, h, a - 1, k]
+                    past_predictions[b, h, a, k, 0] = past_predictions[b, h, a - 1, k, 0]
+                    past_predictions[b, h, a, k, 1] = past_predictions[b, h, a - 1, k, 1]
+            if K > 0:
+                past_valid[b, h, 0] = valid
+                for k in range(K):
+                    past_radius[b, h, 0, k] = radius[b, h, k]
+                    past_predictions[b, h, 0, k, 0] = predictions[b, h, k, 0]
+                    past_predictions[b, h, 0, k, 1] = predictions[b, h, k, 1]
+
+
+class UncertaintyPipeline:
+    """Predictor + per-(env, human, step) conformal radii for B envs with N human slots (crowd.md §3).
+
+    Args:
+        num_envs: B.
+        num_humans: N human slots per env.
+        predictor: ``"cv"`` (default), ``"learned"``, ``"truth"`` (pass ``truth`` to :meth:`observe`) or
+            ``"none"`` (K = 0: no predictions, no radii).
+        uncertainty: ``"dtaci"`` (default, GenSafeNav's score-space DtACI), ``"aci"`` (single-expert
+            quantile tracker, γ = 0.1 m) or ``"none"`` (radii 0).
+        dt: step [s]. horizon: K prediction steps. alpha: target miscoverage.
+        aci_loss: ``"corrected"`` (1−α pinball, default) or ``"seed"`` (the reference's sign).
+        mode: ``"sample"`` (sampled expert, the seed's choice) or ``"mean"`` (weighted mean).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        num_humans: int,
+        *,
+        predictor: str = "cv",
+        uncertainty: str = "dtaci",
+        dt: float = 0.25,
+        horizon: int = 5,
+        alpha: float = 0.1,
+        aci_loss: str = "corrected",
+        mode: str = "sample",
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if num_humans < 0:
+            raise ValueError(f"num_humans must be >= 0, got {num_humans}")
+        if predictor not in PREDICTOR_NAMES:
+            raise ValueError(f"predictor must be one of {PREDICTOR_NAMES}, got {predictor!r}")
+        if uncertainty not in UNCERTAINTY_NAMES:
+            raise ValueError(f"uncertainty must be one of {UNCERTAINTY_NAMES}, got {uncertainty!r}")
+        if aci_loss not in ("corrected", "seed"):
+            raise ValueError(f"aci_loss must be 'corrected' or 'seed', got {aci_loss!r}")
+        if mode not in ("sample", "mean"):
+            raise ValueError(f"mode must be 'sample' or 'mean', got {mode!r}")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 [s], got {dt}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.num_envs = int(num_envs)
+        self.num_humans = int(num_humans)
+        self.predictor_name = predictor
+        self.uncertainty = uncertainty if predictor != "none" else "none"
+        self.dt = float(dt)
+        self.horizon = 0 if predictor == "none" else int(horizon)
+        self.alpha = float(alpha)
+        self.aci_loss = aci_loss
+        self.mode = mode
+        gammas = _ACI_GAMMAS if self.uncertainty == "aci" else _DTACI_GAMMAS
+        self.gammas = np.asarray(gammas, dtype=np.float64)
+        self._predictor = None
+        if predictor == "learned":
+            self._predictor = make_predictor("learned", dt=dt, horizon=self.horizon)
+        B, N, K, M = self.num_envs, self.num_humans, self.horizon, self.gammas.size
+        self.init_radius = 0.1 * np.arange(1, K + 1, dtype=np.float64)  # (K,) [m]
+        self.state = UncertaintyState(
+            history=np.zeros((B, N, HISTORY_LENGTH, 2)),
+            history_mask=np.zeros((B, N, HISTORY_LENGTH), bool),
+            past_predictions=np.zeros((B, N, K, K, 2)),
+            past_radius=np.zeros((B, N, K, K)),
+            past_valid=np.zeros((B, N, K), bool),
+            delta=np.broadcast_to(self.init_radius[None, None, :, None], (B, N, K, M)).copy(),
+            weights=np.full((B, N, K, M), 1.0 / M),
+            index=np.zeros((B, N, K), np.int64),
+            predictions=np.zeros((B, N, K, 2)),
+            prediction_valid=np.zeros((B, N), bool),
+            radius=np.zeros((B, N, K)),
+            scores=np.zeros((B, N, K)),
+            score_valid=np.zeros((B, N, K), bool),
+            covered=np.zeros((B, N, K), bool),
+        )
+
+    # -- contract attributes -------------------------------------------------------------------------
+    @property
+    def predictions(self) -> np.ndarray:
+        """(B, N, K, 2) [m] current predictions, world frame."""
+        return self.state.predictions
+
+    @property
+    def prediction_valid(self) -> np.ndarray:
+        """(B, N) bool: the human is visible now and has a prediction."""
+        return self.state.prediction_valid
+
+    @property
+    def radius(self) -> np.ndarray:
+        """(B, N, K) [m] conformal radii in [0, 1] (0 where the prediction is invalid or uncertainty none)."""
+        return self.state.radius
+
+    @property
+    def scores(self) -> np.ndarray:
+        return self.state.scores
+
+    @property
+    def score_valid(self) -> np.ndarray:
+        return self.state.score_valid
+
+    @property
+    def covered(self) -> np.ndarray:
+        return self.state.covered
+
+    # -- lifecycle -----------------------------------------------------------------------------------
+    def _clear(self, sel: np.ndarray, index: np.ndarray) -> None:
+        """Clear history, stored predictions and estimators where ``sel`` (B, N) is True."""
+        s = self.state
+        s.history_mask[sel] = False
+        s.past_valid[sel] = False
+        s.prediction_valid[sel] = False
+        s.radius[sel] = 0.0
+        s.predictions[sel] = 0.0
+        s.delta[sel] = self.init_radius[:, None]
+        s.weights[sel] = 1.0 / self.gammas.size
+        s.index[sel] = index[sel]
+
+    def reset(self, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
+        """Clear history, stored predictions and conformal state of the given envs ((B,) bool; None = all)."""
+        B, N, K = self.num_envs, self.num_humans, self.horizon
+        if envs is None:
+            envs = np.ones(B, bool)
+        envs = np.asarray(envs, dtype=bool)
+        if envs.shape != (B,):
+            raise ValueError(f"envs must be a ({B},) bool mask, got shape {envs.shape}")
+        index = rng.integers(self.gammas.size, size=(B, N, K))  # j uniform (all experts start equal)
+        self._clear(np.broadcast_to(envs[:, None], (B, N)), index)
+
+    def respawn(self, mask: np.ndarray) -> None:
+        """Humans re-created this step ((B, N) bool): fresh history and estimators (radii back to 0.1·k m).
+
+        All experts start at the same radius, so the initial expert index j is irrelevant; it is set to 0.
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.num_envs, self.num_humans):
+            shape = (self.num_envs, self.num_humans)
+            raise ValueError(f"respawn mask must have shape {shape}, got {mask.shape}")
+        if mask.any():
+            self._clear(mask, np.zeros((self.num_envs, self.num_humans, self.horizon), np.int64))
+
+    def observe(
+        self,
+        positions: np.ndarray,
+        visible: np.ndarray,
+        rng: np.random.Generator,
+        truth: np.ndarray | None = None,
+    ) -> None:
+        """Post-step world positions (B, N, 2) [m] and visibility (B, N) bool: score, update, predict."""
+        B, N, K = self.num_envs, self.num_humans, self.horizon
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        visible = np.ascontiguousarray(visible, dtype=np.bool_)
+        if positions.shape != (B, N, 2):
+            raise ValueError(f"positions must have shape {(B, N, 2)}, got {positions.shape}")
+        if visible.shape != (B, N):
+            raise ValueError(f"visible must have shape {(B, N)}, got {visible.shape}")
+        s = self.state
+        has_unc = self.uncertainty != "none"
+        uniforms = rng.random((B, N, K)) if (has_unc and self.mode == "sample") else np.zeros((B, N, K))
+        _score_update_append(
+            positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
+            self.gammas, self.alpha, _SIGMA, _ETA, self.aci_loss == "seed", has_unc, uniforms,
+            s.history, s.history_mask, s.scores, s.score_valid, s.covered,
+        )  # fmt: skip
+        if K == 0:
+            return
+        if self.predictor_name == "cv":
+            _cv_predict(s.history, s.history_mask, self.dt, s.predictions)
+        elif self.predictor_name == "truth":
+            if truth is None:
+                raise ValueError("predictor='truth' needs truth=(B, N, K, 2) future positions in observe()")
+            truth = np.asarray(truth, dtype=np.float64)
+            if truth.shape != (B, N, K, 2):
+                raise ValueError(f"truth must have shape {(B, N, K, 2)}, got {truth.shape}")
+            s.predictions[...] = truth
+        else:
+            s.predictions[...] = self._predictor.predict_batch(s.history, s.history_mask)
+        s.prediction_valid[...] = visible
+        _publish_store(
+            s.predictions, s.prediction_valid, s.delta, s.weights, s.index, self.mode == "mean", has_unc,
+            _CLIP[0], _CLIP[1], s.radius, s.past_predictions, s.past_radius, s.past_valid,
+        )  # fmt: skip
