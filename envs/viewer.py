@@ -2,7 +2,8 @@
 
 :func:`render_frame` draws one :class:`~crowdgrid.agents.protocols.WorldView` (robot, humans, goal, sensor
 range, trails) into a ``uint8 (H, W, 3)`` image with numpy only, so ``render_mode="rgb_array"`` needs no
-optional dependency and is fast enough to record every step of an episode (≈ 5 ms per 400 × 400 frame with 20 humans and trails).
+optional dependency and is fast enough to record every step of an episode (≈ 5 ms per 400 × 400 frame
+with 20 humans and trails).
 :class:`HumanWindow` shows frames in a matplotlib window that is created on the first :meth:`HumanWindow.show`
 call, never at construction (PettingZoo's ``render_test`` builds envs with ``render_mode="human"``).
 :func:`export_episode` writes frames to GIF (imageio) or MP4 (imageio with an ffmpeg/pyav plugin). matplotlib
