@@ -1,0 +1,491 @@
+"""PPO-Lagrangian on RLlib's new API stack (RLModule / Learner / ConnectorV2), generic over modules and envs.
+
+References: Ray, Achiam & Amodei, "Benchmarking Safe Exploration in Deep RL" (2019), PPO-Lagrangian;
+OmniSafe ``common/lagrange.py`` / ``ppo_lag.py`` and SafePO (algorithm references only); Stooke, Achiam &
+Abbeel, "Responsive Safety in RL by PID Lagrangian Methods" (ICML 2020) for the PID option (FSRL form).
+Normative: ``shared/spec/uncertainty_and_safety.md`` §4.2 and ``shared/spec/rllib.md`` §5.
+
+Four parts:
+
+1. **Module.** Any RLModule with ``ValueFunctionAPI`` and ``compute_cost_values(batch, embeddings=None)``
+   (e.g. :class:`crowdgrid.policies.modules.MaskedGridModule`). If it also has ``cost_critic_parameters()``,
+   the cost critic gets its own Adam (seed: half the policy learning rate).
+2. :class:`CostGAE`, a learner connector inserted after ``GeneralAdvantageEstimation``: per-step costs from
+   ``infos["cost"]`` (the cost of action *t* is in ``infos[t + 1]``; the phantom bootstrap row of
+   ``AddOneTsToEpisodesAndTruncate`` gets 0), cost values under ``no_grad``, then
+   δᶜ_t = c_t + γ(1 − term_t)V_c(s_{t+1}) − V_c(s_t), Aᶜ_t = δᶜ_t + γλ(1 − done_t)Aᶜ_{t+1}, R_c = Aᶜ + V_c.
+   Truncations bootstrap (``cost_truncation_as_terminal=True`` treats env truncations as terminal, as the
+   seed does). Cost advantages are only centred (OmniSafe); ``standardize_cost_adv=True`` standardises them
+   (seed). Columns ``cost_advantages`` and ``cost_value_targets``.
+3. :class:`PPOLagLearner`: advantages Â = (Ã_r − λ·Ã_c)/(1 + λ) with λ detached, PPO's clipped loss, plus
+   ``cvf_coeff · masked_mean((V_c − R_c)²)``; logs ``cvf_loss`` and ``lagrange_multiplier``.
+4. **λ** lives in the learner state (``get_state()["lagrange"]``, so it survives checkpoints) and is updated
+   in ``before_gradient_based_update`` — once per iteration, after sampling, before the first SGD epoch
+   (OmniSafe's order) — from J_c, the mean undiscounted episode cost over the last ``cost_window`` episodes
+   (logged by :class:`EpisodeCostCallback`, passed in by :class:`PPOLag`'s ``training_step``):
+
+   * ``lambda_optimizer="sgd"``: λ ← λ + η_λ (J_c − d);
+   * ``"adam"`` (seed, OmniSafe): one Adam step on L_λ = −λ (J_c − d), so λ moves ≈ η_λ per iteration;
+   * ``pid={"kp", "ki", "kd"}``: e = J_c − d, I ← max(0, I + e), D = max(0, e − e_prev),
+     λ = K_p e + K_i I + K_d D;
+
+   then λ ← clip(λ, 0, λ_max) (the seed lacks the clamp at 0; we keep it). No update until an episode has
+   completed (J_c is NaN before).
+
+Configure with ``PPOConfig(algo_class=PPOLag)`` (or :func:`ppo_lag_config`) and
+``.learners(learner_class=PPOLagLearner, learner_config_dict={...})``; keys and defaults in
+:data:`LAGRANGE_DEFAULTS` (the seed's crowd-env setting: d = 0.4, λ₀ = 0.1, Adam 1.6e-3, N_win = 32).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from ray.rllib.algorithms.ppo import PPO, PPOConfig
+from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.connectors.common.numpy_to_tensor import NumpyToTensor
+from ray.rllib.connectors.connector_v2 import ConnectorV2
+from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate, GeneralAdvantageEstimation
+from ray.rllib.core import ALL_MODULES
+from ray.rllib.core.columns import Columns
+from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+from ray.rllib.evaluation.postprocessing import Postprocessing
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS,
+    ENV_RUNNER_SAMPLING_TIMER,
+    LEARNER_RESULTS,
+    LEARNER_UPDATE_TIMER,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    NUM_MODULE_STEPS_TRAINED_LIFETIME,
+    SYNCH_WORKER_WEIGHTS_TIMER,
+    TIMERS,
+)
+from ray.rllib.utils.numpy import convert_to_numpy
+from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
+from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad_n_episodes, unpad_data_if_necessary
+
+__all__ = [
+    "COST_ADVANTAGES",
+    "COST_VALUE_TARGETS",
+    "LAGRANGE_DEFAULTS",
+    "CostGAE",
+    "EpisodeCostCallback",
+    "LagrangeMultiplier",
+    "PPOLag",
+    "PPOLagLearner",
+    "episode_cost",
+    "ppo_lag_config",
+    "row_costs",
+]
+
+COST_ADVANTAGES = "cost_advantages"
+COST_VALUE_TARGETS = "cost_value_targets"
+EPISODE_COST = "episode_cost"
+_TRUNC_KEY = "_crowdgrid_env_truncated"
+
+LAGRANGE_DEFAULTS: dict[str, Any] = {
+    "cost_limit": 0.4,  # d: allowed mean episode cost (seed crowd setting)
+    "lambda_init": 0.1,  # λ₀
+    "lagrange_lr": 1.6e-3,  # η_λ
+    "lambda_max": math.inf,  # λ_max (clip)
+    "lambda_optimizer": "adam",  # "adam" (seed/OmniSafe) or "sgd" (λ ← λ + η_λ (J_c − d))
+    "pid": None,  # None or {"kp": 0.05, "ki": 0.0005, "kd": 0.1} (FSRL defaults) -> PID-Lagrangian
+    "cvf_coeff": 0.5,  # cost-critic loss weight: 0.5 (V_c − R_c)² as in the seed
+    "cost_lr": None,  # cost-critic Adam lr (None: half the policy lr, seed); needs cost_critic_parameters()
+    "cost_window": 32,  # N_win: episodes in the mean episode cost J_c
+    "cost_key": "cost",  # infos key of the per-step cost
+    "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)
+    "cost_truncation_as_terminal": False,  # True: no cost bootstrap at env truncation (seed)
+}
+
+
+def lagrange_settings(learner_config_dict: dict[str, Any] | None) -> dict[str, Any]:
+    """:data:`LAGRANGE_DEFAULTS` overridden by ``learner_config_dict``; ``ValueError`` on bad values."""
+    cfg = {**LAGRANGE_DEFAULTS, **dict(learner_config_dict or {})}
+    if cfg["lambda_optimizer"] not in ("adam", "sgd"):
+        raise ValueError(f"lambda_optimizer must be 'adam' or 'sgd', got {cfg['lambda_optimizer']!r}")
+    for key in ("lambda_init", "lagrange_lr", "lambda_max", "cvf_coeff"):
+        if not float(cfg[key]) >= 0.0:
+            raise ValueError(f"{key} must be >= 0, got {cfg[key]!r}")
+    if float(cfg["lambda_init"]) > float(cfg["lambda_max"]):
+        raise ValueError(f"lambda_init {cfg['lambda_init']} exceeds lambda_max {cfg['lambda_max']}")
+    if int(cfg["cost_window"]) < 1:
+        raise ValueError(f"cost_window must be >= 1, got {cfg['cost_window']!r}")
+    if cfg["pid"] is not None:
+        pid = {"kp": 0.05, "ki": 0.0005, "kd": 0.1, **dict(cfg["pid"])}
+        unknown = set(pid) - {"kp", "ki", "kd"}
+        if unknown:
+            raise ValueError(f"pid has unknown keys {sorted(unknown)}; expected kp, ki, kd")
+        cfg["pid"] = pid
+    return cfg
+
+
+class LagrangeMultiplier:
+    """The multiplier λ ≥ 0 and its optimiser state (SGD, scalar Adam or PID); numpy only, picklable."""
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        self.cost_limit = float(settings["cost_limit"])
+        self.lr = float(settings["lagrange_lr"])
+        self.lambda_max = float(settings["lambda_max"])
+        self.optimizer = settings["lambda_optimizer"]
+        self.pid = settings["pid"]
+        self.value = float(settings["lambda_init"])
+        self.adam_m = 0.0
+        self.adam_v = 0.0
+        self.adam_t = 0
+        self.pid_integral = 0.0
+        self.pid_prev_error = 0.0
+        self.updates = 0
+
+    def update(self, mean_episode_cost: float | None) -> float:
+        """One update from J_c (skipped if ``None``/NaN: no episode completed yet); returns λ."""
+        if mean_episode_cost is None or not math.isfinite(float(mean_episode_cost)):
+            return self.value
+        error = float(mean_episode_cost) - self.cost_limit
+        if self.pid is not None:
+            self.pid_integral = max(0.0, self.pid_integral + error)
+            derivative = max(0.0, error - self.pid_prev_error)
+            self.pid_prev_error = error
+            lam = self.pid["kp"] * error + self.pid["ki"] * self.pid_integral + self.pid["kd"] * derivative
+        elif self.optimizer == "sgd":
+            lam = self.value + self.lr * error
+        else:  # Adam on L = -λ·error (grad = -error), defaults β = (0.9, 0.999), eps = 1e-8 as torch.
+            grad = -error
+            self.adam_t += 1
+            self.adam_m = 0.9 * self.adam_m + 0.1 * grad
+            self.adam_v = 0.999 * self.adam_v + 0.001 * grad * grad
+            m_hat = self.adam_m / (1.0 - 0.9**self.adam_t)
+            v_hat = self.adam_v / (1.0 - 0.999**self.adam_t)
+            lam = self.value - self.lr * m_hat / (math.sqrt(v_hat) + 1e-8)
+        self.value = float(min(max(lam, 0.0), self.lambda_max))
+        self.updates += 1
+        return self.value
+
+    def get_state(self) -> dict[str, float]:
+        return {
+            "lambda": self.value,
+            "adam_m": self.adam_m,
+            "adam_v": self.adam_v,
+            "adam_t": self.adam_t,
+            "pid_integral": self.pid_integral,
+            "pid_prev_error": self.pid_prev_error,
+            "updates": self.updates,
+        }
+
+    def set_state(self, state: dict[str, float]) -> None:
+        self.value = float(state["lambda"])
+        self.adam_m = float(state.get("adam_m", 0.0))
+        self.adam_v = float(state.get("adam_v", 0.0))
+        self.adam_t = int(state.get("adam_t", 0))
+        self.pid_integral = float(state.get("pid_integral", 0.0))
+        self.pid_prev_error = float(state.get("pid_prev_error", 0.0))
+        self.updates = int(state.get("updates", 0))
+
+
+def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") -> np.ndarray:
+    """Per-row costs of an episode chunk of ``length`` rows after ``AddOneTsToEpisodesAndTruncate``.
+
+    ``infos`` has ``length + 1`` entries (entry 0 is the reset/previous-chunk info); the cost of action *t*
+    is in ``infos[t + 1]``, and the last (phantom bootstrap) row gets 0.
+    """
+    if len(infos) != length + 1:
+        raise ValueError(f"expected {length + 1} infos for a chunk of {length} rows, got {len(infos)}")
+    costs = [float((i or {}).get(cost_key, 0.0)) for i in infos[1:length]] + [0.0]
+    return np.asarray(costs, dtype=np.float32)
+
+
+class _RecordEnvTruncations(ConnectorV2):
+    """Records which chunks the *env* truncated (``AddOneTsToEpisodesAndTruncate`` marks every cut chunk)."""
+
+    def __call__(self, *, rl_module, batch, episodes, shared_data=None, **kwargs):
+        if shared_data is not None:
+            shared_data[_TRUNC_KEY] = {
+                id(e): bool(e.is_truncated)
+                for e in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
+            }
+        return batch
+
+
+class CostGAE(ConnectorV2):
+    """Learner connector: cost GAE from ``infos[cost_key]``, after ``GeneralAdvantageEstimation``."""
+
+    def __init__(
+        self,
+        input_observation_space=None,
+        input_action_space=None,
+        *,
+        gamma: float,
+        lambda_: float,
+        cost_key: str = "cost",
+        standardize: bool = False,
+        truncation_as_terminal: bool = False,
+    ) -> None:
+        super().__init__(input_observation_space, input_action_space)
+        self.gamma = float(gamma)
+        self.lambda_ = float(lambda_)
+        self.cost_key = cost_key
+        self.standardize = bool(standardize)
+        self.truncation_as_terminal = bool(truncation_as_terminal)
+        self._to_tensor: NumpyToTensor | None = None
+
+    def __call__(self, *, rl_module, episodes, batch, shared_data=None, **kwargs):
+        sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
+        env_truncated = (shared_data or {}).get(_TRUNC_KEY, {})
+        results: dict[str, dict[str, np.ndarray]] = {}
+        device = None
+        for module_id in list(batch.keys()):
+            module = rl_module[module_id]
+            inner = module.unwrapped() if hasattr(module, "unwrapped") else module
+            if not hasattr(inner, "compute_cost_values"):
+                continue
+            mod_batch = batch[module_id]
+            with torch.no_grad():
+                cost_values = inner.compute_cost_values(mod_batch)
+            device = cost_values.device
+            cost_values = convert_to_numpy(cost_values)
+            eps = [e for e in sa_episodes if e.module_id in (None, module_id)]
+            lens = [len(e) for e in eps]
+            cost_values = unpad_data_if_necessary(lens, cost_values)
+            if cost_values.shape[0] != sum(lens):
+                raise RuntimeError(
+                    f"CostGAE: {cost_values.shape[0]} cost values for episodes of total length {sum(lens)}"
+                )
+            costs = np.concatenate([row_costs(e.get_infos(), len(e), self.cost_key) for e in eps])
+            terminateds = unpad_data_if_necessary(lens, convert_to_numpy(mod_batch[Columns.TERMINATEDS]))
+            truncateds = unpad_data_if_necessary(lens, convert_to_numpy(mod_batch[Columns.TRUNCATEDS]))
+            terminateds = np.asarray(terminateds, dtype=np.float32)
+            truncateds = np.asarray(truncateds, dtype=np.float32)
+            if self.truncation_as_terminal:
+                ends = np.cumsum(lens) - 2  # the last real row of every chunk
+                for e, end in zip(eps, ends):
+                    if env_truncated.get(id(e), False):
+                        terminateds[end] = 1.0
+                        truncateds[end] = 0.0
+            targets = compute_value_targets(
+                values=cost_values,
+                rewards=costs,
+                terminateds=terminateds,
+                truncateds=truncateds,
+                gamma=self.gamma,
+                lambda_=self.lambda_,
+            )
+            advantages = targets - cost_values
+            advantages = advantages - advantages.mean()
+            if self.standardize:
+                advantages = advantages / max(1e-4, float(advantages.std()))
+            if inner.is_stateful():
+                seq = inner.model_config["max_seq_len"]
+                advantages = np.stack(split_and_zero_pad_n_episodes(advantages, lens, seq), axis=0)
+                targets = np.stack(split_and_zero_pad_n_episodes(targets, lens, seq), axis=0)
+            results[module_id] = {
+                COST_ADVANTAGES: advantages.astype(np.float32),
+                COST_VALUE_TARGETS: np.asarray(targets, dtype=np.float32),
+            }
+        if results:
+            if self._to_tensor is None:
+                self._to_tensor = NumpyToTensor(as_learner_connector=True, device=device)
+            tensors = self._to_tensor(rl_module=rl_module, batch=results, episodes=episodes)
+            for module_id, cols in tensors.items():
+                batch[module_id].update(cols)
+        return batch
+
+
+class PPOLagLearner(PPOTorchLearner):
+    """PPO torch learner with a cost critic, cost GAE and the Lagrange multiplier (see module docstring)."""
+
+    def build(self) -> None:
+        self.lagrange_settings = lagrange_settings(self.config.learner_config_dict)
+        self.lagrange = LagrangeMultiplier(self.lagrange_settings)
+        super().build()
+        if self._learner_connector is not None and self.config.add_default_connectors_to_learner_pipeline:
+            self._learner_connector.insert_after(
+                GeneralAdvantageEstimation,
+                CostGAE(
+                    gamma=self.config.gamma,
+                    lambda_=self.config.lambda_,
+                    cost_key=self.lagrange_settings["cost_key"],
+                    standardize=self.lagrange_settings["standardize_cost_adv"],
+                    truncation_as_terminal=self.lagrange_settings["cost_truncation_as_terminal"],
+                ),
+            )
+            if self.lagrange_settings["cost_truncation_as_terminal"]:
+                self._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, _RecordEnvTruncations())
+
+    def configure_optimizers_for_module(self, module_id, config=None) -> None:
+        module = self._module[module_id]
+        inner = module.unwrapped() if hasattr(module, "unwrapped") else module
+        if not hasattr(inner, "cost_critic_parameters"):
+            return super().configure_optimizers_for_module(module_id, config)
+        cost_ids = {id(p) for p in inner.cost_critic_parameters()}
+        params = self.get_parameters(module)
+        main = [p for p in params if id(p) not in cost_ids]
+        cost = [p for p in params if id(p) in cost_ids]
+        self.register_optimizer(
+            module_id=module_id, optimizer=torch.optim.Adam(main), params=main, lr_or_lr_schedule=config.lr
+        )
+        cost_lr = self.lagrange_settings["cost_lr"]
+        if cost_lr is None:
+            if not isinstance(config.lr, (int, float)):
+                raise ValueError("cost_lr must be set explicitly when lr is a schedule")
+            cost_lr = 0.5 * float(config.lr)
+        self.register_optimizer(
+            module_id=module_id,
+            optimizer_name="cost_critic",
+            optimizer=torch.optim.Adam(cost),
+            params=cost,
+            lr_or_lr_schedule=float(cost_lr),
+        )
+
+    def before_gradient_based_update(self, *, timesteps: dict[str, Any]) -> None:
+        super().before_gradient_based_update(timesteps=timesteps)
+        lam = self.lagrange.update(timesteps.get(EPISODE_COST))
+        self.metrics.log_value((ALL_MODULES, "lagrange_multiplier"), lam, window=1)
+
+    def update_lagrange(self, mean_episode_cost: float | None) -> float:
+        """Update λ from J_c outside ``update()`` (the 'simpler alternative' of spec §5); returns λ."""
+        return self.lagrange.update(mean_episode_cost)
+
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        if COST_ADVANTAGES not in batch:
+            return super().compute_loss_for_module(
+                module_id=module_id, config=config, batch=batch, fwd_out=fwd_out
+            )
+        lam = float(self.lagrange.value)
+        batch = dict(batch)
+        batch[Postprocessing.ADVANTAGES] = (
+            batch[Postprocessing.ADVANTAGES] - lam * batch[COST_ADVANTAGES]
+        ) / (1.0 + lam)
+        total = super().compute_loss_for_module(
+            module_id=module_id, config=config, batch=batch, fwd_out=fwd_out
+        )
+        module = self.module[module_id].unwrapped()
+        cost_values = module.compute_cost_values(batch, embeddings=fwd_out.get(Columns.EMBEDDINGS))
+        sq = torch.pow(cost_values - batch[COST_VALUE_TARGETS], 2.0)
+        if Columns.LOSS_MASK in batch:
+            mask = batch[Columns.LOSS_MASK]
+            cvf_loss = torch.sum(sq[mask]) / torch.clamp(torch.sum(mask), min=1)
+        else:
+            cvf_loss = torch.mean(sq)
+        total = total + float(self.lagrange_settings["cvf_coeff"]) * cvf_loss
+        self.metrics.log_value((module_id, "cvf_loss"), cvf_loss, window=1)
+        self.metrics.log_value((module_id, "lagrange_multiplier"), lam, window=1)
+        return total
+
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        state["lagrange"] = self.lagrange.get_state()
+        return state
+
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if "lagrange" in state:
+            self.lagrange.set_state(state["lagrange"])
+
+
+def _robot_episodes(episode: Any) -> list[Any]:
+    if isinstance(episode, MultiAgentEpisode):
+        eps = episode.agent_episodes
+        robots = [e for aid, e in eps.items() if str(aid).startswith("robot")]
+        return robots or list(eps.values())
+    return [episode]
+
+
+def episode_cost(chunks: list[Any], cost_key: str = "cost") -> float:
+    """Undiscounted cost of an episode given all its chunks (each chunk's ``get_infos()[1:]``)."""
+    total = 0.0
+    for chunk in chunks:
+        for e in _robot_episodes(chunk):
+            total += sum(float((i or {}).get(cost_key, 0.0)) for i in e.get_infos()[1:])
+    return total
+
+
+_EPISODE_KEYS = ("success", "collisions", "masked_moves", "illegal")
+
+
+class EpisodeCostCallback(RLlibCallback):
+    """Logs per episode: ``episode_cost`` (mean over the last ``cost_window`` episodes) and, when the final
+    info has them (top level for VectorEnv infos, or under ``info["episode"]``), ``episode_success``,
+    ``episode_collisions``, ``episode_masked_moves`` and ``episode_illegal``."""
+
+    def on_episode_end(
+        self, *, episode, prev_episode_chunks=None, env_runner=None, metrics_logger=None, **kw
+    ):
+        if metrics_logger is None:
+            return
+        settings = {**LAGRANGE_DEFAULTS}
+        if env_runner is not None:
+            settings.update(dict(env_runner.config.learner_config_dict or {}))
+        window = int(settings["cost_window"])
+        chunks = [*(prev_episode_chunks or []), episode]
+        metrics_logger.log_value(
+            EPISODE_COST, episode_cost(chunks, settings["cost_key"]), reduce="mean", window=window
+        )
+        last = _robot_episodes(episode)[0].get_infos(-1) or {}
+        record = last.get("episode") if isinstance(last.get("episode"), dict) else last
+        values = {k: record[k] for k in _EPISODE_KEYS if k in record}
+        if "illegal" not in values and "collisions" in values and "masked_moves" in values:
+            values["illegal"] = float(values["collisions"]) + float(values["masked_moves"])
+        for k, v in values.items():
+            metrics_logger.log_value(f"episode_{k}", float(v), reduce="mean", window=window)
+
+
+class PPOLag(PPO):
+    """PPO whose ``training_step`` passes J_c (``episode_cost``) to the learners, which update λ first."""
+
+    def training_step(self) -> None:
+        if not self.config.enable_env_runner_and_connector_v2:
+            raise ValueError("PPOLag runs on RLlib's new API stack only")
+        with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+            by_agent = self.config.count_steps_by == "agent_steps"
+            episodes, env_runner_results = synchronous_parallel_sample(
+                worker_set=self.env_runner_group,
+                max_agent_steps=self.config.total_train_batch_size if by_agent else None,
+                max_env_steps=None if by_agent else self.config.total_train_batch_size,
+                sample_timeout_s=self.config.sample_timeout_s,
+                _uses_new_env_runners=True,
+                _return_metrics=True,
+            )
+            if not episodes:
+                return
+            self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        cost = self.metrics.peek((ENV_RUNNER_RESULTS, EPISODE_COST), default=None)
+        cost = None if cost is None else float(convert_to_numpy(cost))
+        with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+            learner_results = self.learner_group.update(
+                episodes=episodes,
+                timesteps={
+                    NUM_ENV_STEPS_SAMPLED_LIFETIME: self.metrics.peek(
+                        (ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME)
+                    ),
+                    NUM_MODULE_STEPS_TRAINED_LIFETIME: self.metrics.peek(
+                        (LEARNER_RESULTS, ALL_MODULES, NUM_MODULE_STEPS_TRAINED_LIFETIME), default=0
+                    ),
+                    EPISODE_COST: cost,
+                },
+                num_epochs=self.config.num_epochs,
+                minibatch_size=self.config.minibatch_size,
+                shuffle_batch_per_epoch=self.config.shuffle_batch_per_epoch,
+            )
+            self.metrics.aggregate(learner_results, key=LEARNER_RESULTS)
+        with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+            modules_to_update = set(learner_results[0].keys()) - {ALL_MODULES}
+            self.env_runner_group.sync_weights(
+                from_worker_or_learner_group=self.learner_group,
+                policies=modules_to_update,
+                inference_only=True,
+            )
+
+
+def ppo_lag_config(**lagrange: Any) -> PPOConfig:
+    """A ``PPOConfig`` for :class:`PPOLag` with :class:`PPOLagLearner` and :class:`EpisodeCostCallback`."""
+    settings = lagrange_settings(lagrange)
+    return (
+        PPOConfig(algo_class=PPOLag)
+        .learners(learner_class=PPOLagLearner, learner_config_dict=settings)
+        .callbacks(EpisodeCostCallback)
+    )
