@@ -20,6 +20,7 @@ takes an explicit ``np.random.Generator``.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -71,6 +72,38 @@ def dtaci_eta(alpha: float, num_experts: int, interval: int = 500) -> float:
     return math.sqrt(3.0 / interval) * math.sqrt(num / den)
 
 
+class _SortedWindow:
+    """The last ``size`` scores, kept both in arrival order and sorted (O(log n) queries)."""
+
+    __slots__ = ("fifo", "sorted")
+
+    def __init__(self, size: int) -> None:
+        self.fifo: deque[float] = deque(maxlen=size)
+        self.sorted: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self.sorted)
+
+    def append(self, score: float) -> None:
+        if len(self.fifo) == self.fifo.maxlen:
+            del self.sorted[bisect.bisect_left(self.sorted, self.fifo[0])]
+        self.fifo.append(score)
+        bisect.insort(self.sorted, score)
+
+    def quantile(self, p: float) -> float:
+        """Q̂(p): the ⌈p·n⌉-th smallest score (+inf if p > 1 or empty, -inf if p ≤ 0)."""
+        n = len(self.sorted)
+        if n == 0 or p > 1.0:
+            return math.inf
+        k = math.ceil(p * n)
+        return -math.inf if k <= 0 else self.sorted[k - 1]
+
+    def fraction_at_least(self, score: float) -> float:
+        """Fraction of window scores ≥ ``score`` (1 when empty)."""
+        n = len(self.sorted)
+        return 1.0 if n == 0 else (n - bisect.bisect_left(self.sorted, score)) / n
+
+
 class ACI:
     """Adaptive conformal inference in level space (Gibbs & Candès 2021), one score stream.
 
@@ -100,7 +133,7 @@ class ACI:
     def reset(self) -> None:
         """Forget the window; α_t ← α."""
         self.alpha_t = self.alpha
-        self._scores: deque[float] = deque(maxlen=self.window)
+        self._scores = _SortedWindow(self.window)
         self._ema_num = 0.0
         self._ema_den = 0.0
 
@@ -110,7 +143,7 @@ class ACI:
             return math.inf
         if self.alpha_t >= 1.0:
             return -math.inf
-        return window_quantile(np.fromiter(self._scores, dtype=np.float64), 1.0 - self.alpha_t)
+        return self._scores.quantile(1.0 - self.alpha_t)
 
     def update(self, score: float) -> int:
         """Observe S_t: returns err_t, then updates α_t and the window."""
@@ -180,7 +213,7 @@ class DtACI:
         k = self.gammas.size
         self.expert_alphas = np.full(k, self.alpha)
         self.weights = np.full(k, 1.0 / k)
-        self._scores: deque[float] = deque(maxlen=self.window)
+        self._scores = _SortedWindow(self.window)
         self.index = 0 if rng is None else int(rng.integers(k))
 
     @property
@@ -199,19 +232,18 @@ class DtACI:
             return math.inf
         if a >= 1.0:
             return -math.inf
-        return window_quantile(np.fromiter(self._scores, dtype=np.float64), 1.0 - a)
+        return self._scores.quantile(1.0 - a)
 
     def update(self, score: float, rng: np.random.Generator) -> int:
         """Observe S_t; returns the output's err_t, then updates experts, weights and the sampled expert."""
-        window = np.fromiter(self._scores, dtype=np.float64)
         a_out = self.output_alpha()
         if a_out <= 0.0:
             err = 0
         elif a_out >= 1.0:
             err = 1
         else:
-            err = int(score > window_quantile(window, 1.0 - a_out))
-        beta = float(np.mean(window >= score)) if window.size else 1.0
+            err = int(score > self._scores.quantile(1.0 - a_out))
+        beta = self._scores.fraction_at_least(score)
         losses = pinball_loss(beta, self.expert_alphas, self.alpha)
         expert_err = (self.expert_alphas > beta).astype(np.float64)
         self.expert_alphas = self.expert_alphas + self.gammas * (self.alpha - expert_err)
@@ -219,7 +251,8 @@ class DtACI:
         k = self.gammas.size
         self.weights = (1.0 - self.sigma) * wbar / wbar.sum() + self.sigma / k
         if self.mode == "sample":
-            self.index = int(rng.choice(k, p=self.probabilities))
+            cdf = np.cumsum(self.weights)
+            self.index = min(int(np.searchsorted(cdf, rng.random() * cdf[-1], side="right")), k - 1)
         self._scores.append(float(score))
         return err
 
