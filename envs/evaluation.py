@@ -13,8 +13,9 @@ with the same seed before each episode.
 Data sources per step (post-step state): the env's ``world_view()`` for robot and human positions and
 velocities (path length, crowd density, unsafe runs), ``infos["robot_0"]["event"]`` for the outcome,
 ``infos["robot_0"]["cost"]`` and the reward for the episode sums, and the ground-truth future human positions
-for ITR/SD from ``infos["robot_0"]["truth"]`` (``(N, K, 2)`` [m], emitted with ``metrics=True``). Without them
-ITR and SD print as ``n/a``. Registry IDs are built with ``metrics=True``.
+for ITR/SD: the env's probe ``infos["robot_0"]["future_min_distance"]`` [m] if present, else
+``infos["robot_0"]["truth"]`` (``(N, K, 2)`` [m]); both are emitted with ``metrics=True``. Without them ITR
+and SD print as ``n/a``. Registry IDs are built with ``metrics=True``.
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ PAPER_PROTOCOL: Mapping[str, Any] = {"seeds": (0, 1, 2, 3, 4), "episodes": 250}
 """The seed paper's test protocol: 5 test seeds × 250 episodes = 1250 episodes."""
 TRUTH_KEY = "truth"
 """``infos["robot_0"]`` key of the ground-truth future human positions ``(N, K, 2)`` [m] (with metrics)."""
+DISTANCE_KEY = "future_min_distance"
+"""``infos["robot_0"]`` key of the env's ITR probe ``min_{h,k} ‖p_r − p^GT_{h,k}‖`` [m] (used over truth)."""
 
 
 def episode_seeds(seeds: Sequence[int], episodes: int) -> list[tuple[int, int]]:
@@ -208,13 +211,15 @@ def evaluate(
             observations, rewards, terminations, truncations, infos = the_env.step({ROBOT: action})
             info = infos[ROBOT]
             world = the_env.world_view()
-            truth = info.get(TRUTH_KEY)
+            fmd = info.get(DISTANCE_KEY)
+            truth = info.get(TRUTH_KEY) if fmd is None else None
             recorder.step(
                 world.robot_position,
                 world.robot_velocity,
                 world.human_position,
                 world.human_velocity,
                 truth=truth,
+                min_future_distance=None if fmd is None else float(fmd),
                 reward=float(rewards[ROBOT]),
                 cost=float(info.get("cost", 0.0)),
             )

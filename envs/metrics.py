@@ -360,6 +360,7 @@ class EpisodeRecorder:
         human_active: np.ndarray | None = None,
         *,
         truth: np.ndarray | None = None,
+        min_future_distance: float | None = None,
         reward: float = 0.0,
         cost: float = 0.0,
     ) -> None:
@@ -370,16 +371,20 @@ class EpisodeRecorder:
             human_position, human_velocity: ``(N, 2)`` [m], [m/s].
             human_active: ``(N,)`` bool, humans that exist (default: all).
             truth: ``(N, K, 2)`` ground-truth future human positions [m] (``None``: ITR unavailable).
+            min_future_distance: the precomputed :func:`future_min_distance` [m] (the env's probe); used
+                instead of ``truth`` when given.
             reward, cost: this step's reward and cost.
         """
         if not self._positions:
             raise ValueError("EpisodeRecorder.step called before reset")
         rp = np.asarray(robot_position, dtype=np.float64).reshape(2)
         self._positions.append(rp.copy())
-        if truth is None:
-            self._dmin.append(math.nan)
-        else:
+        if min_future_distance is not None:
+            self._dmin.append(float(min_future_distance))
+        elif truth is not None:
             self._dmin.append(float(future_min_distance(rp, truth, human_active)))
+        else:
+            self._dmin.append(math.nan)
         self._density.append(float(local_density(rp, human_position, human_active)))
         self._emergency.append(
             bool(emergency_steps(rp, robot_velocity, human_position, human_velocity, human_active))

@@ -1,0 +1,136 @@
+"""Scripted crowd baselines (ORCA robot, social-force robot) next to the seed paper's rows.
+
+Runs :func:`crowdgrid.agents.planners.make_planner` ``"orca"`` and ``"sf"`` for ``episodes`` episodes in
+distribution and under each OOD preset (``rushing``, ``social_force``, ``groups``) with
+:func:`crowdgrid.envs.evaluation.evaluate`, prints SR / CR / TR / NT / PL / ITR / SD with 95 % intervals next
+to the paper's rows (Yao et al., CoRL 2025, Tables I-II = spec ``crowd.md`` §10), and writes
+``runs/crowd_baselines/baselines{_faithful}.md`` and ``.csv``.
+
+Usage::
+
+    python examples/crowd_baselines.py                      # 500 episodes per setting (2 seeds x 250)
+    python examples/crowd_baselines.py --faithful           # reference quirks on (spec §9)
+    python examples/crowd_baselines.py --protocol paper     # 5 seeds x 250 = 1250 episodes
+    python examples/crowd_baselines.py --episodes 20 --seeds 0 --settings default   # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from crowdgrid.envs.evaluation import EvaluationResult, evaluate
+from crowdgrid.envs.metrics import METRIC_COLUMNS, metrics_table
+
+SETTINGS = {
+    "default": ("in-dist.", "crowdgrid/CrowdNav-v0"),
+    "rushing": ("rushing", "crowdgrid/CrowdNavRushing-v0"),
+    "social_force": ("SF humans", "crowdgrid/CrowdNavSF-v0"),
+    "groups": ("groups", "crowdgrid/CrowdNavGroups-v0"),
+}
+# Seed paper, Tables I-II (1250 episodes; ITR in %): SR, CR, TR, NT, PL, ITR, SD. None = not legible.
+PAPER = {
+    ("default", "orca"): (67.84, 27.52, 4.64, 22.80, 19.74, 1.10, 0.50),
+    ("default", "sf"): (15.60, 21.44, 62.96, 30.23, 34.64, 3.78, 0.42),
+    ("rushing", "orca"): (60.32, 34.96, 4.72, 23.41, 19.84, 2.95, None),
+    ("rushing", "sf"): (12.24, 19.12, 68.64, 32.06, 36.15, 5.31, 0.40),
+    ("social_force", "orca"): (92.56, 4.88, 2.56, 22.36, 21.91, 0.72, 0.48),
+    ("social_force", "sf"): (12.08, 6.72, 81.20, 29.76, 40.56, 1.60, 0.45),
+    ("groups", "orca"): (49.44, 46.72, 3.84, 22.98, 19.37, 20.46, 0.39),
+    ("groups", "sf"): (2.56, 97.44, 0.00, 9.41, 9.91, 23.59, 0.35),
+}
+METHODS = {"orca": "ORCA", "sf": "SF"}
+
+
+@dataclass
+class Args:
+    """Command-line arguments."""
+
+    episodes: int = 250
+    """Episodes per test seed."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    """Test seeds (episodes x seeds episodes per setting and method)."""
+    protocol: str | None = None
+    """``"paper"``: 5 seeds x 250 episodes."""
+    settings: list[str] = field(default_factory=lambda: list(SETTINGS))
+    """Scenarios to run."""
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    """Planners to run."""
+    faithful: bool = False
+    """Restore the reference quirks (spec §9)."""
+    out: Path = Path("runs/crowd_baselines")
+    """Output folder."""
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    d = Args()
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=d.episodes)
+    p.add_argument("--seeds", type=int, nargs="+", default=d.seeds)
+    p.add_argument("--protocol", choices=["paper"], default=None)
+    p.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=d.settings)
+    p.add_argument("--methods", nargs="+", choices=list(METHODS), default=d.methods)
+    p.add_argument("--faithful", action="store_true")
+    p.add_argument("--out", type=Path, default=d.out)
+    return Args(**vars(p.parse_args(argv)))
+
+
+def paper_row(setting: str, method: str) -> dict[str, object]:
+    values = PAPER[(setting, method)]
+    row: dict[str, object] = {"setting": SETTINGS[setting][0], "method": f"{METHODS[method]} (paper)"}
+    for c, v in zip(METRIC_COLUMNS, values):
+        row[c] = "–" if v is None else f"{v:.2f}"
+    return row
+
+
+def main(argv: list[str] | None = None) -> list[EvaluationResult]:
+    from crowdgrid.agents.planners import make_planner
+
+    args = parse_args(argv)
+    results: list[EvaluationResult] = []
+    rows: list[dict[str, object]] = []
+    csv_rows: list[dict[str, object]] = []
+    suffix = " [faithful]" if args.faithful else ""
+    for setting in args.settings:
+        label, env_id = SETTINGS[setting]
+        for method in args.methods:
+            t0 = time.perf_counter()
+            res = evaluate(
+                env_id,
+                make_planner(method),
+                episodes=args.episodes,
+                seeds=args.seeds,
+                protocol=args.protocol,
+                name=METHODS[method],
+                faithful=args.faithful,
+            )
+            results.append(res)
+            wall = time.perf_counter() - t0
+            print(
+                f"{label:10s} {METHODS[method]:5s}: {len(res.records)} episodes, {res.env_steps} steps "
+                f"in {wall:.1f} s",
+                file=sys.stderr,
+            )
+            ours = res.row(setting=label, method=f"{METHODS[method]} (ours{suffix})")
+            rows += [ours, paper_row(setting, method)]
+            csv_rows.append({**ours, "episodes": len(res.records), "faithful": args.faithful})
+    table = metrics_table(rows)
+    n_eps = len(results[0].records) if results else 0
+    header = (
+        f"Crowd baselines, {n_eps} episodes per row (ours: mean ± 95 % CI half-width; paper: 1250 episodes). "
+        "SR/CR/TR/ITR in %, NT in s, PL and SD in m.\n\n"
+    )
+    print(header + table)
+    args.out.mkdir(parents=True, exist_ok=True)
+    stem = "baselines_faithful" if args.faithful else "baselines"
+    (args.out / f"{stem}.md").write_text(header + table)
+    (args.out / f"{stem}.csv").write_text(metrics_table(csv_rows, fmt="csv"))
+    print(f"wrote {args.out / stem}.md and .csv", file=sys.stderr)
+    return results
+
+
+if __name__ == "__main__":
+    main()
