@@ -36,7 +36,7 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
 from torch import nn
 
-__all__ = ["MASK_VALUE", "MaskedGridModule", "mask_logits"]
+__all__ = ["MASK_VALUE", "MaskedGridModule", "RandomMaskedModule", "mask_logits"]
 
 MASK_VALUE = -1e9
 """Logit given to masked actions (``exp(-1e9 - max)`` is exactly 0 in float32)."""
@@ -158,3 +158,24 @@ class MaskedGridModule(TorchRLModule, ValueFunctionAPI):
     def cost_critic_parameters(self) -> list[nn.Parameter]:
         """Parameters of the cost critic (for a separate optimiser in ``PPOLagLearner``)."""
         return [*self.cost_critic.parameters(), *self.cost_vf.parameters()]
+
+
+class RandomMaskedModule(TorchRLModule):
+    """Frozen heuristic for agents exposed through the API but not trained (spec ``rllib.md`` §3 (B)).
+
+    Picks a uniformly random legal action from ``obs["action_mask"]`` (the last action, "stay", when none is
+    legal); has no parameters and raises in ``_forward_train``.
+    """
+
+    def setup(self) -> None:
+        self._n = int(self.action_space.n)
+
+    def _forward(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
+        mask = batch[Columns.OBS]["action_mask"].float().reshape(-1, self._n)
+        empty = mask.sum(-1) == 0
+        mask[empty, -1] = 1.0
+        actions = torch.multinomial(mask, 1).squeeze(-1)
+        return {Columns.ACTIONS: actions}
+
+    def _forward_train(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
+        raise NotImplementedError("RandomMaskedModule is a frozen heuristic and is never trained")

@@ -39,7 +39,6 @@ Configure with ``PPOConfig(algo_class=PPOLag)`` (or :func:`ppo_lag_config`) and
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -69,6 +68,8 @@ from ray.rllib.utils.numpy import convert_to_numpy
 from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad_n_episodes, unpad_data_if_necessary
 
+from crowdgrid.policies.lagrange import LAGRANGE_DEFAULTS, LagrangeMultiplier, lagrange_settings
+
 __all__ = [
     "COST_ADVANTAGES",
     "COST_VALUE_TARGETS",
@@ -87,104 +88,6 @@ COST_ADVANTAGES = "cost_advantages"
 COST_VALUE_TARGETS = "cost_value_targets"
 EPISODE_COST = "episode_cost"
 _TRUNC_KEY = "_crowdgrid_env_truncated"
-
-LAGRANGE_DEFAULTS: dict[str, Any] = {
-    "cost_limit": 0.4,  # d: allowed mean episode cost (seed crowd setting)
-    "lambda_init": 0.1,  # λ₀
-    "lagrange_lr": 1.6e-3,  # η_λ
-    "lambda_max": math.inf,  # λ_max (clip)
-    "lambda_optimizer": "adam",  # "adam" (seed/OmniSafe) or "sgd" (λ ← λ + η_λ (J_c − d))
-    "pid": None,  # None or {"kp": 0.05, "ki": 0.0005, "kd": 0.1} (FSRL defaults) -> PID-Lagrangian
-    "cvf_coeff": 0.5,  # cost-critic loss weight: 0.5 (V_c − R_c)² as in the seed
-    "cost_lr": None,  # cost-critic Adam lr (None: half the policy lr, seed); needs cost_critic_parameters()
-    "cost_window": 32,  # N_win: episodes in the mean episode cost J_c
-    "cost_key": "cost",  # infos key of the per-step cost
-    "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)
-    "cost_truncation_as_terminal": False,  # True: no cost bootstrap at env truncation (seed)
-}
-
-
-def lagrange_settings(learner_config_dict: dict[str, Any] | None) -> dict[str, Any]:
-    """:data:`LAGRANGE_DEFAULTS` overridden by ``learner_config_dict``; ``ValueError`` on bad values."""
-    cfg = {**LAGRANGE_DEFAULTS, **dict(learner_config_dict or {})}
-    if cfg["lambda_optimizer"] not in ("adam", "sgd"):
-        raise ValueError(f"lambda_optimizer must be 'adam' or 'sgd', got {cfg['lambda_optimizer']!r}")
-    for key in ("lambda_init", "lagrange_lr", "lambda_max", "cvf_coeff"):
-        if not float(cfg[key]) >= 0.0:
-            raise ValueError(f"{key} must be >= 0, got {cfg[key]!r}")
-    if float(cfg["lambda_init"]) > float(cfg["lambda_max"]):
-        raise ValueError(f"lambda_init {cfg['lambda_init']} exceeds lambda_max {cfg['lambda_max']}")
-    if int(cfg["cost_window"]) < 1:
-        raise ValueError(f"cost_window must be >= 1, got {cfg['cost_window']!r}")
-    if cfg["pid"] is not None:
-        pid = {"kp": 0.05, "ki": 0.0005, "kd": 0.1, **dict(cfg["pid"])}
-        unknown = set(pid) - {"kp", "ki", "kd"}
-        if unknown:
-            raise ValueError(f"pid has unknown keys {sorted(unknown)}; expected kp, ki, kd")
-        cfg["pid"] = pid
-    return cfg
-
-
-class LagrangeMultiplier:
-    """The multiplier λ ≥ 0 and its optimiser state (SGD, scalar Adam or PID); numpy only, picklable."""
-
-    def __init__(self, settings: dict[str, Any]) -> None:
-        self.cost_limit = float(settings["cost_limit"])
-        self.lr = float(settings["lagrange_lr"])
-        self.lambda_max = float(settings["lambda_max"])
-        self.optimizer = settings["lambda_optimizer"]
-        self.pid = settings["pid"]
-        self.value = float(settings["lambda_init"])
-        self.adam_m = 0.0
-        self.adam_v = 0.0
-        self.adam_t = 0
-        self.pid_integral = 0.0
-        self.pid_prev_error = 0.0
-        self.updates = 0
-
-    def update(self, mean_episode_cost: float | None) -> float:
-        """One update from J_c (skipped if ``None``/NaN: no episode completed yet); returns λ."""
-        if mean_episode_cost is None or not math.isfinite(float(mean_episode_cost)):
-            return self.value
-        error = float(mean_episode_cost) - self.cost_limit
-        if self.pid is not None:
-            self.pid_integral = max(0.0, self.pid_integral + error)
-            derivative = max(0.0, error - self.pid_prev_error)
-            self.pid_prev_error = error
-            lam = self.pid["kp"] * error + self.pid["ki"] * self.pid_integral + self.pid["kd"] * derivative
-        elif self.optimizer == "sgd":
-            lam = self.value + self.lr * error
-        else:  # Adam on L = -λ·error (grad = -error), defaults β = (0.9, 0.999), eps = 1e-8 as torch.
-            grad = -error
-            self.adam_t += 1
-            self.adam_m = 0.9 * self.adam_m + 0.1 * grad
-            self.adam_v = 0.999 * self.adam_v + 0.001 * grad * grad
-            m_hat = self.adam_m / (1.0 - 0.9**self.adam_t)
-            v_hat = self.adam_v / (1.0 - 0.999**self.adam_t)
-            lam = self.value - self.lr * m_hat / (math.sqrt(v_hat) + 1e-8)
-        self.value = float(min(max(lam, 0.0), self.lambda_max))
-        self.updates += 1
-        return self.value
-
-    def get_state(self) -> dict[str, float]:
-        return {
-            "lambda": self.value,
-            "adam_m": self.adam_m,
-            "adam_v": self.adam_v,
-            "adam_t": self.adam_t,
-            "pid_integral": self.pid_integral,
-            "pid_prev_error": self.pid_prev_error,
-            "updates": self.updates,
-        }
-
-    def set_state(self, state: dict[str, float]) -> None:
-        self.value = float(state["lambda"])
-        self.adam_m = float(state.get("adam_m", 0.0))
-        self.adam_v = float(state.get("adam_v", 0.0))
-        self.adam_t = int(state.get("adam_t", 0))
-        self.pid_integral = float(state.get("pid_integral", 0.0))
-        self.pid_prev_error = float(state.get("pid_prev_error", 0.0))
-        self.updates = int(state.get("updates", 0))
 
 
 def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") -> np.ndarray:

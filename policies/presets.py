@@ -1,0 +1,280 @@
+"""Training presets: documented, frozen dataclasses, looked up by name and saved as YAML next to each run.
+
+A :class:`Preset` fixes everything a run needs besides the env ID and seed: the env overrides, the RLModule,
+PPO's hyper-parameters, the Lagrangian knobs (used with ``--algo ppo-lag``) and the logging cadence.
+:func:`get_preset` looks a name up in :data:`PRESETS`; the crowd presets (``rl_no_aci``, ``rl_aci``,
+``ours`` and their ``-learned`` variants) live in :mod:`crowdgrid.policies.crowd_presets`, which calls
+:func:`register_preset` and is imported lazily on the first lookup. :func:`save_preset` / :func:`load_preset`
+round-trip a preset through YAML (``pyyaml``, in the ``rllib`` extra).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "PRESETS",
+    "Preset",
+    "get_preset",
+    "load_preset",
+    "preset_names",
+    "register_preset",
+    "save_preset",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Preset:
+    """One training setting (PPO / PPO-Lagrangian on RLlib's new API stack)."""
+
+    name: str
+    """Look-up key (``--preset NAME``)."""
+    description: str = ""
+    """One line saying what the preset is for."""
+    family: str = "gridworld"
+    """Env family it is tuned for: ``"gridworld"`` or ``"crowd"``."""
+    env_config: dict[str, Any] = field(default_factory=dict)
+    """Env keyword overrides merged over the registry kwargs (e.g. ``{"p_h": 0.3}``)."""
+    module: str = "crowdgrid.policies.modules:MaskedGridModule"
+    """``module:Class`` of the robot RLModule."""
+    model_config: dict[str, Any] = field(default_factory=dict)
+    """The module's ``model_config`` (see its docstring)."""
+    num_env_runners: int = 0
+    """Remote EnvRunner actors (0: sample in the driver, best on 2 cores; spec §9)."""
+    num_envs_per_env_runner: int = 16
+    """Sub-envs B of the batched VectorEnv per runner (spec §13)."""
+    train_batch_size: int = 4000
+    """Env steps per training iteration (``train_batch_size_per_learner``)."""
+    minibatch_size: int = 500
+    """SGD minibatch size [env steps]."""
+    num_epochs: int = 4
+    """SGD passes over each train batch."""
+    lr: float = 5e-4
+    """Adam learning rate of actor and reward critic."""
+    gamma: float = 0.99
+    """Discount factor (also for the cost GAE)."""
+    lambda_: float = 0.95
+    """GAE λ (also for the cost GAE)."""
+    clip_param: float = 0.2
+    """PPO ratio clip ε."""
+    entropy_coeff: float = 0.01
+    """Entropy bonus weight."""
+    vf_loss_coeff: float = 0.5
+    """Reward-critic loss weight."""
+    vf_clip_param: float = 10.0
+    """Clip on the reward critic's squared error (RLlib semantics)."""
+    grad_clip: float | None = 0.5
+    """Global gradient-norm clip (``None``: none)."""
+    use_kl_loss: bool = False
+    """Add PPO's adaptive KL penalty."""
+    lagrange: dict[str, Any] = field(default_factory=dict)
+    """``learner_config_dict`` overrides for PPO-Lagrangian (keys of
+    :data:`crowdgrid.policies.ppo_lag.LAGRANGE_DEFAULTS`); ignored with ``--algo ppo``."""
+    stop_timesteps: int = 1_000_000
+    """Default training budget [env steps] (``--stop-timesteps`` overrides)."""
+    checkpoint_every: int = 20
+    """Save a checkpoint every this many iterations (and always at the end); 0: only at the end."""
+    evaluation_episodes: int = 0
+    """Episodes of the separate greedy evaluation runner every ``evaluation_interval`` iterations (0: off)."""
+    evaluation_interval: int = 10
+    """Iterations between evaluations when ``evaluation_episodes > 0``."""
+
+    def __post_init__(self) -> None:
+        for name in ("env_config", "model_config", "lagrange"):  # tuples -> lists: exact YAML round-trip
+            object.__setattr__(self, name, _restore(_plain(dict(getattr(self, name)))))
+        if not self.name or not isinstance(self.name, str):
+            raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+        if self.family not in ("gridworld", "crowd"):
+            raise ValueError(f"family must be 'gridworld' or 'crowd', got {self.family!r}")
+        if ":" not in self.module:
+            raise ValueError(f"module must be 'module:Class', got {self.module!r}")
+        for name in ("num_envs_per_env_runner", "train_batch_size", "minibatch_size", "num_epochs"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        for name in ("num_env_runners", "stop_timesteps", "checkpoint_every", "evaluation_episodes"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"{name} must be an int >= 0, got {value!r}")
+        if self.evaluation_interval < 1:
+            raise ValueError(f"evaluation_interval must be >= 1, got {self.evaluation_interval!r}")
+        if self.minibatch_size > self.train_batch_size:
+            raise ValueError(
+                f"minibatch_size ({self.minibatch_size}) exceeds train_batch_size ({self.train_batch_size})"
+            )
+        for name in (
+            "lr",
+            "gamma",
+            "lambda_",
+            "clip_param",
+            "entropy_coeff",
+            "vf_loss_coeff",
+            "vf_clip_param",
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.lambda_ <= 1.0:
+            raise ValueError(f"gamma and lambda_ must be in [0, 1], got {self.gamma}, {self.lambda_}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip!r}")
+        from crowdgrid.policies.lagrange import check_lagrange_keys
+
+        check_lagrange_keys(self.lagrange)
+
+    def replace(self, **changes: Any) -> Preset:
+        """A copy with ``changes`` (validated); unknown field names raise ``ValueError``."""
+        known = {f.name for f in fields(self)}
+        unknown = set(changes) - known
+        if unknown:
+            raise ValueError(f"unknown preset field(s) {sorted(unknown)}; known: {sorted(known)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Preset:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown preset field(s) {sorted(unknown)}")
+        return cls(**dict(data))
+
+
+PRESETS: dict[str, Preset] = {}
+"""The preset table (name → :class:`Preset`)."""
+
+
+def register_preset(preset: Preset, *, overwrite: bool = False) -> Preset:
+    """Add ``preset`` to :data:`PRESETS`; ``ValueError`` if the name is taken (unless ``overwrite``)."""
+    if preset.name in PRESETS and not overwrite and PRESETS[preset.name] != preset:
+        raise ValueError(f"preset {preset.name!r} is already registered")
+    PRESETS[preset.name] = preset
+    return preset
+
+
+_EXTENSIONS = ("crowdgrid.policies.crowd_presets",)
+_loaded_extensions = False
+
+
+def _load_extensions() -> None:
+    global _loaded_extensions
+    if _loaded_extensions:
+        return
+    _loaded_extensions = True
+    for name in _EXTENSIONS:
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+
+
+def preset_names() -> list[str]:
+    """Every registered preset name (crowd presets included when their module exists)."""
+    _load_extensions()
+    return sorted(PRESETS)
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name``; ``ValueError`` listing the known names if there is none."""
+    _load_extensions()
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(sorted(PRESETS))}") from None
+
+
+def save_preset(preset: Preset, path: str | Path) -> Path:
+    """Write ``preset`` as YAML to ``path`` (returns it)."""
+    import yaml
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = _plain(preset.to_dict())
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def load_preset(path: str | Path) -> Preset:
+    """Read a preset written by :func:`save_preset`."""
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text())
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a preset mapping")
+    return Preset.from_dict(_restore(data))
+
+
+def _plain(value: Any) -> Any:
+    """YAML-safe copy: tuples → lists, inf → the string 'inf'."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+def _restore(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _restore(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_restore(v) for v in value]
+    if value in ("inf", "-inf"):
+        return float(value)
+    return value
+
+
+# --- grid-world presets ---
+
+register_preset(
+    Preset(
+        name="grid",
+        description="Masked MLP PPO on the construction site (no obstacle): >= 95 % success within 1 M steps",
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+    )
+)
+register_preset(
+    Preset(
+        name="grid-cnn",
+        description="Same as 'grid' with a small CNN encoder over the one-hot grid",
+        model_config={"encoder": "cnn", "conv_filters": (32, 32), "hidden": (256,), "activation": "relu"},
+    )
+)
+register_preset(
+    Preset(
+        name="grid-lag",
+        description="PPO-Lagrangian on the obstacle site: cost = collisions, SGD λ",
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        lagrange={
+            "cost_limit": 0.05,
+            "lambda_init": 0.0,
+            "lagrange_lr": 0.5,
+            "lambda_optimizer": "sgd",
+            "lambda_max": 100.0,
+            "cost_window": 100,
+        },
+    )
+)
+register_preset(
+    Preset(
+        name="tiny",
+        description="Smoke tests and CI: 2 envs, 256-step batches, small MLP",
+        model_config={"encoder": "mlp", "hidden": (32,), "activation": "tanh"},
+        num_envs_per_env_runner=2,
+        train_batch_size=256,
+        minibatch_size=128,
+        num_epochs=1,
+        stop_timesteps=512,
+        checkpoint_every=0,
+    )
+)
