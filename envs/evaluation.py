@@ -10,16 +10,20 @@ test seed ``s`` is reset with the seed ``SeedSequence([s, i])`` derives (:func:`
 episode is reproducible on its own and results do not depend on the order of evaluation. The policy is reset
 with the same seed before each episode.
 
-Data sources per step (post-step state): the env's ``world_view()`` for robot and human positions and
-velocities (path length, crowd density, unsafe runs), ``infos["robot_0"]["event"]`` for the outcome,
-``infos["robot_0"]["cost"]`` and the reward for the episode sums, and the ground-truth future human positions
-for ITR/SD: the env's probe ``infos["robot_0"]["future_min_distance"]`` [m] if present, else
-``infos["robot_0"]["truth"]`` (``(N, K, 2)`` [m]); both are emitted with ``metrics=True``. Without them ITR
+The crowd env with ``metrics=True`` records each episode itself (same :class:`EpisodeRecorder`) and hands
+the record over in ``infos["robot_0"]["episode_record"]``; that record is used when present. Otherwise
+(``use_env_record=False`` or another env) the data sources per step (post-step state) are: the env's
+``world_view()`` for robot and human positions and velocities (path length, crowd density, unsafe runs),
+``infos["robot_0"]["event"]`` for the outcome, ``infos["robot_0"]["cost"]`` and the reward for the episode
+sums, and for ITR/SD the env's probe ``infos["robot_0"]["future_min_distance"]`` [m] if present, else the
+ground-truth future human positions ``infos["robot_0"]["truth"]`` (``(N, K, 2)`` [m]); both come with
+``metrics=True``. Without them ITR
 and SD print as ``n/a``. Registry IDs are built with ``metrics=True``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 import sys
@@ -50,6 +54,8 @@ PAPER_PROTOCOL: Mapping[str, Any] = {"seeds": (0, 1, 2, 3, 4), "episodes": 250}
 """The seed paper's test protocol: 5 test seeds × 250 episodes = 1250 episodes."""
 TRUTH_KEY = "truth"
 """``infos["robot_0"]`` key of the ground-truth future human positions ``(N, K, 2)`` [m] (with metrics)."""
+RECORD_KEY = "episode_record"
+"""``infos["robot_0"]`` key of the env's own :class:`EpisodeRecord` at episode end (``metrics=True``)."""
 DISTANCE_KEY = "future_min_distance"
 """``infos["robot_0"]`` key of the env's ITR probe ``min_{h,k} ‖p_r − p^GT_{h,k}‖`` [m] (used over truth)."""
 
@@ -160,6 +166,7 @@ def evaluate(
     protocol: str | None = None,
     name: str | None = None,
     metrics: bool = True,
+    use_env_record: bool = True,
     progress: bool = False,
     **config: Any,
 ) -> EvaluationResult:
@@ -176,6 +183,9 @@ def evaluate(
         protocol: ``"paper"`` for 5 seeds × 250 episodes (overrides ``episodes`` and ``seeds``).
         name: policy label in tables (default: the policy's ``name`` or class name).
         metrics: ask registry-ID envs for the ITR ground-truth probes.
+        use_env_record: take the env's own ``infos["robot_0"]["episode_record"]`` at episode end when it
+            supplies one (the crowd env does with ``metrics=True``; it uses the same
+            :class:`~crowdgrid.envs.metrics.EpisodeRecorder`), else record from ``world_view()`` here.
         progress: print a progress line to stderr every 50 episodes.
         **config: extra :class:`~crowdgrid.envs.config.CrowdConfig` fields (e.g. ``faithful=True``).
 
@@ -197,32 +207,37 @@ def evaluate(
     recorder = EpisodeRecorder(dt=dt, time_limit=time_limit)
     records: list[EpisodeRecord] = []
     steps_total = 0
+    env_records = False  # set once the env has supplied its own EpisodeRecord (then ours is not computed)
     start = time.perf_counter()
     for ep, (_, seed) in enumerate(schedule):
         observations, _ = the_env.reset(seed=seed)
         if callable(reset_policy):
             reset_policy(seed=seed)
-        world = the_env.world_view()
-        recorder.reset(world.robot_position, seed=seed)
+        own = not env_records
+        world = the_env.world_view() if (is_planner or own) else None
+        if own:
+            recorder.reset(world.robot_position, seed=seed)
         outcome = None
         while outcome is None:
             obs = observations[ROBOT]
             action = policy.act(obs, world) if is_planner else policy(obs)
             observations, rewards, terminations, truncations, infos = the_env.step({ROBOT: action})
             info = infos[ROBOT]
-            world = the_env.world_view()
-            fmd = info.get(DISTANCE_KEY)
-            truth = info.get(TRUTH_KEY) if fmd is None else None
-            recorder.step(
-                world.robot_position,
-                world.robot_velocity,
-                world.human_position,
-                world.human_velocity,
-                truth=truth,
-                min_future_distance=None if fmd is None else float(fmd),
-                reward=float(rewards[ROBOT]),
-                cost=float(info.get("cost", 0.0)),
-            )
+            if is_planner or own:
+                world = the_env.world_view()
+            if own:
+                fmd = info.get(DISTANCE_KEY)
+                truth = info.get(TRUTH_KEY) if fmd is None else None
+                recorder.step(
+                    world.robot_position,
+                    world.robot_velocity,
+                    world.human_position,
+                    world.human_velocity,
+                    truth=truth,
+                    min_future_distance=None if fmd is None else float(fmd),
+                    reward=float(rewards[ROBOT]),
+                    cost=float(info.get("cost", 0.0)),
+                )
             steps_total += 1
             if terminations[ROBOT] or truncations[ROBOT]:
                 event = info.get("event")
@@ -232,7 +247,15 @@ def evaluate(
                     outcome = "timeout"
                 else:
                     raise ValueError(f"episode terminated with event {event!r}, expected one of {OUTCOMES}")
-        records.append(recorder.finish(outcome))
+        supplied = info.get(RECORD_KEY) if use_env_record else None
+        if isinstance(supplied, EpisodeRecord):
+            record = supplied if supplied.seed == seed else dataclasses.replace(supplied, seed=seed)
+            env_records = True
+        elif own:
+            record = recorder.finish(outcome)
+        else:
+            raise ValueError(f"the env stopped supplying infos[{ROBOT!r}][{RECORD_KEY!r}] at episode {ep}")
+        records.append(record)
         if progress and (ep + 1) % 50 == 0:
             print(
                 f"  {env_label} / {name or _policy_label(policy)}: {ep + 1}/{len(schedule)}", file=sys.stderr

@@ -144,12 +144,28 @@ def test_real_env_trivial_policy_is_deterministic():
         d = node[3:5] - node[0:2]
         return (d / max(np.linalg.norm(d), 1e-9)).astype(np.float32)
 
-    kw = dict(episodes=3, seeds=(7,), max_steps=60)
+    kw = dict(episodes=4, seeds=(7,), max_steps=60)
     a = evaluate("crowdgrid/CrowdNav-v0", to_goal, **kw)
     b = evaluate("crowdgrid/CrowdNav-v0", to_goal, **kw)
     assert a.records == b.records
+    # the env's own records (infos["episode_record"]) agree with ones rebuilt here from world_view() + truth
+    c = evaluate("crowdgrid/CrowdNav-v0", to_goal, use_env_record=False, **kw)
+    for ra, rc in zip(a.records, c.records):
+        assert (ra.outcome, ra.steps, ra.intrusion_steps, ra.unsafe) == (
+            rc.outcome,
+            rc.steps,
+            rc.intrusion_steps,
+            rc.unsafe,
+        )
+        np.testing.assert_allclose(
+            [ra.path_length, ra.density, ra.episode_return, ra.episode_cost],
+            [rc.path_length, rc.density, rc.episode_return, rc.episode_cost],
+            rtol=1e-9,
+        )
+        np.testing.assert_allclose(ra.intrusion_distances, rc.intrusion_distances, rtol=1e-9)
     s = a.summary
     assert s["SR"].mean + s["CR"].mean + s["TR"].mean == pytest.approx(100.0)
+    assert s["ITR"].n == 4  # probes present on every step
     for rec in a.records:
         assert rec.steps <= 60 and np.isfinite(rec.path_length)
         assert rec.path_length <= rec.steps * 0.25 * 1.0 + 1e-9  # speed ≤ v_pref = 1 m/s
