@@ -1,0 +1,384 @@
+"""Configuration of the continuous crowd-navigation environment (``crowdgrid/CrowdNav-v0`` and presets).
+
+One frozen dataclass, :class:`CrowdConfig`, describes a run. Its defaults are the CrowdNav++ setting
+(Liu et al., ICRA 2023) used by the seed paper (Yao et al., *Towards Generalizable Safety in Crowd Navigation
+via Conformal Uncertainty Handling*, CoRL 2025; code GenSafeNav); see ``shared/spec/crowd.md`` §1, §7, §9.
+Presets for the OOD shifts and the extra scenarios come from :meth:`CrowdConfig.preset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+__all__ = ["SCENARIOS", "CrowdConfig", "DENSE_AREA", "DENSE_HALF_WIDTH"]
+
+SCENARIOS: tuple[str, ...] = ("default", "rushing", "social_force", "groups", "square", "dense")
+"""Preset names accepted by :meth:`CrowdConfig.preset` and ``crowd_nav_v0.parallel_env(scenario=...)``."""
+
+DENSE_HALF_WIDTH = 4.0
+"""Half-width of the dense-crowd region Q = [-4, 4]^2 [m] (spec §1.3)."""
+DENSE_AREA = (2 * DENSE_HALF_WIDTH) ** 2
+"""Area of Q [m^2] (64)."""
+
+_LAYOUTS = ("circle", "square", "dense")
+_HUMAN_MODELS = ("orca", "sf", "sf_hm")
+_PREDICTORS = ("cv", "learned", "truth", "none")
+_UNCERTAINTIES = ("dtaci", "aci", "none")
+_ACI_LOSSES = ("corrected", "seed")
+_REWARDS = ("gensafenav", "crowdnavpp")
+_OBS_MODES = ("dict", "flat")
+_GROUP_MODELS = ("orca", "moussaid")
+
+
+@dataclass(frozen=True, slots=True)
+class CrowdConfig:
+    """Every parameter of a crowd-navigation run (SI units; defaults = CrowdNav++ / GenSafeNav setting).
+
+    Validated in ``__post_init__``: a bad value raises ``ValueError`` naming the field.
+    """
+
+    # --- scenario -------------------------------------------------------------------------------------
+    scenario: str = "default"
+    """Preset this config was built from (informational; one of :data:`SCENARIOS`)."""
+    layout: str = "circle"
+    """Spawn/goal sampler: ``"circle"`` (circle crossing §1.1), ``"square"`` (§1.2) or ``"dense"`` (§1.3)."""
+    num_humans: int = 20
+    """Number of simulated humans N (fixed per episode); ``layout="dense"`` needs round(64 density)."""
+    density: float = 0.5
+    """Crowd density ρ [people/m^2] of the dense layout (0 ≤ ρ ≤ 1; only used when ``layout="dense"``)."""
+    arena_half_width: float = 6.0
+    """Robot start and goal are drawn from U(-a, a)^2 [m] (circle and square layouts)."""
+    robot_min_start_goal: float = 8.0
+    """Robot start and goal are redrawn until at least this far apart [m]."""
+    circle_radius: float = 6.0 * math.sqrt(2.0)
+    """Circle-crossing radius R [m] (6√2 ≈ 8.485)."""
+    square_width: float = 10.0
+    """Square-crossing width W [m]."""
+    spawn_clearance: float = 0.25
+    """Extra clearance [m] kept between a new human and every agent's position (and goal, circle crossing)."""
+    dense_gap: float = 0.05
+    """Minimum edge gap [m] between humans placed by the dense layout."""
+
+    # --- time -----------------------------------------------------------------------------------------
+    dt: float = 0.25
+    """Simulation time step [s]."""
+    max_steps: int = 200
+    """Episode step limit (truncation); 200 steps = 50 s. ``max_cycles`` is accepted as an alias."""
+
+    # --- robot ----------------------------------------------------------------------------------------
+    robot_radius: float = 0.3
+    """Robot radius r_r [m]."""
+    robot_v_pref: float = 1.0
+    """Robot preferred (= maximum) speed [m/s]; longer actions are norm-rescaled to it."""
+    sensor_range: float = 5.0
+    """A human is visible iff its edge-to-edge distance to the robot is ≤ this [m] (360° sensor)."""
+    robot_visible: bool = False
+    """Whether the humans see (and avoid) the robot. Default False (CrowdNav++); True for ``dense``."""
+
+    # --- humans ---------------------------------------------------------------------------------------
+    human_model: str = "orca"
+    """Behaviour model: ``"orca"`` (RVO2 semantics), ``"sf"`` (CrowdNav social force) or ``"sf_hm"``."""
+    human_radius_min: float = 0.3
+    """Lower bound of the human radius U(min, max) [m]."""
+    human_radius_max: float = 0.5
+    """Upper bound of the human radius [m] (equal bounds give a fixed radius)."""
+    human_v_pref_min: float = 0.5
+    """Lower bound of the human preferred speed U(min, max) [m/s]."""
+    human_v_pref_max: float = 1.5
+    """Upper bound of the human preferred speed [m/s]."""
+    human_pref_speed_cap: float | None = 1.0
+    """Cap on the ORCA preferred-velocity magnitude [m/s] (reference quirk 2); None uses each v_pref."""
+    neighbor_dist_min: float = 5.0
+    """Lower bound of the per-human ORCA neighbour distance U(min, max) [m]."""
+    neighbor_dist_max: float = 10.0
+    """Upper bound of the ORCA neighbour distance [m]."""
+    time_horizon: float = 5.0
+    """ORCA time horizon τ for agents [s]."""
+    time_horizon_obst: float = 5.0
+    """ORCA time horizon τ_o for obstacles [s]."""
+    safety_space: float = 0.15
+    """ORCA safety space s added to every radius (r̂ = r + 0.01 + s) [m]."""
+    group_safety_space: float = 0.02
+    """ORCA safety space within a group [m]."""
+    collaboration: float = 0.5
+    """ORCA reciprocity (collaboration coefficient) c ∈ (0, 1]; 1 = full responsibility [-]."""
+    goal_change_interval: float = 5.0
+    """Period of random goal changes [s]; 0 disables them."""
+    goal_change_prob: float = 0.5
+    """Probability that a human (or group) gets a new goal at each goal-change time [-]."""
+    goal_change_noise: float = 0.5
+    """Half-width of the goal-change noise ξ ~ U(-h, h)^2, scaled by v_pref [-]."""
+    num_rushing: int = 0
+    """Number of "rushing" humans (fixed slots 0..n-1): 2 m/s, uncapped, do not yield (§6.4)."""
+    rushing_speed: float = 2.0
+    """Preferred and maximum speed of rushing humans [m/s]."""
+    groups: bool = False
+    """Cohesive groups of 2–4 walking line-abreast to a shared goal (§6.3)."""
+    group_model: str = "orca"
+    """Group motion model: ``"orca"`` (ORCA + formation attraction; only ``"orca"`` is implemented)."""
+    group_gain: float = 1.0
+    """Formation attraction gain k_f [1/s]."""
+    group_spacing: float = 0.1
+    """Edge gap between adjacent group members in formation [m]."""
+    group_respawn_dist: float = 0.5
+    """A group respawns when its centroid is this close to its goal [m]."""
+
+    # --- observation ----------------------------------------------------------------------------------
+    max_observed_humans: int = 20
+    """Rows N_o of ``spatial_edges`` (nearest visible humans)."""
+    predict_steps: int = 5
+    """Prediction horizon K [steps] in the observation (0 when ``predictor="none"``)."""
+    obs_mode: str = "dict"
+    """``"dict"`` (CrowdNav++ keys) or ``"flat"`` (the 370-value vector, spec §3)."""
+    padding_value: float = 15.0
+    """Value of padded ``spatial_edges`` rows [m]."""
+
+    # --- prediction, uncertainty, cost ----------------------------------------------------------------
+    predictor: str = "cv"
+    """Trajectory predictor: ``"cv"`` (constant velocity), ``"learned"``, ``"truth"`` or ``"none"``."""
+    uncertainty: str = "dtaci"
+    """Conformal radii: ``"dtaci"`` (default), ``"aci"`` or ``"none"`` (zeros)."""
+    aci_alpha: float = 0.1
+    """Target miscoverage α of the conformal radii [-]."""
+    aci_loss: str = "corrected"
+    """DtACI expert loss: ``"corrected"`` (1-α pinball) or ``"seed"`` (reference quirk 4)."""
+    aci_mode: str = "sample"
+    """DtACI output: ``"sample"`` (sampled expert, as the seed) or ``"mean"`` (weighted mean, no RNG)."""
+    cost_comfort: float = 0.25
+    """Comfort buffer added around each current human position in the cost [m]."""
+    cost_factor: float = 10.0
+    """Cost scale: c_t = factor · dt · d_t [1/m·s → per-step cost]."""
+    cost_predicted_steps: int = 2
+    """Number of predicted positions (with conformal radii) in the cost, K_cost."""
+
+    # --- reward ---------------------------------------------------------------------------------------
+    reward: str = "gensafenav"
+    """Reward table: ``"gensafenav"`` (default) or ``"crowdnavpp"`` (CrowdNav++ baseline, quirk 11)."""
+    success_reward: float = 10.0
+    """Reward on reaching the goal."""
+    collision_penalty: float = -20.0
+    """Reward on a collision."""
+    danger_distance: float = 0.25
+    """Edge distance below which a step is "danger" (reward 0, potential frozen) [m]."""
+    potential_factor: float = 2.0
+    """Progress reward factor: 2 (Φ − d) per step [1/m]."""
+    discomfort_factor: float = 10.0
+    """CrowdNav++ danger penalty (d_min − 0.25)·factor·dt [1/(m s)] (``reward="crowdnavpp"`` only)."""
+
+    # --- misc -----------------------------------------------------------------------------------------
+    faithful: bool = False
+    """Restore the reference quirks marked ✔ in spec §9 (start noise U(0, 2)^2)."""
+    metrics: bool = False
+    """Emit the ITR/SD metric probes in infos (ground-truth rollouts, ≈ 5× the human-model work)."""
+    num_human_agents: int = 0
+    """Expose humans 0..k-1 as PettingZoo agents ``human_0`` … (their actions replace the model)."""
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"CrowdConfig.{name} {why}, got {getattr(self, name)!r}")
+
+        choices = {
+            "scenario": SCENARIOS,
+            "layout": _LAYOUTS,
+            "human_model": _HUMAN_MODELS,
+            "predictor": _PREDICTORS,
+            "uncertainty": _UNCERTAINTIES,
+            "aci_loss": _ACI_LOSSES,
+            "aci_mode": ("sample", "mean"),
+            "reward": _REWARDS,
+            "obs_mode": _OBS_MODES,
+            "group_model": _GROUP_MODELS,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise bad(name, f"must be one of {allowed}")
+        ints = ("num_humans", "max_steps", "max_observed_humans", "predict_steps", "num_rushing")
+        for name in ints + ("cost_predicted_steps", "num_human_agents"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise bad(name, "must be an int")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise bad(f.name, "must be finite")
+        if self.num_humans < 0:
+            raise bad("num_humans", "must be >= 0")
+        if self.dt <= 0:
+            raise bad("dt", "must be > 0")
+        if self.max_steps < 1:
+            raise bad("max_steps", "must be >= 1")
+        positive = (
+            "robot_radius",
+            "robot_v_pref",
+            "human_radius_min",
+            "human_v_pref_min",
+            "neighbor_dist_min",
+            "time_horizon",
+            "time_horizon_obst",
+            "arena_half_width",
+            "circle_radius",
+            "square_width",
+            "rushing_speed",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise bad(name, "must be > 0")
+        nonnegative = (
+            "sensor_range",
+            "safety_space",
+            "group_safety_space",
+            "spawn_clearance",
+            "dense_gap",
+            "goal_change_interval",
+            "goal_change_noise",
+            "group_gain",
+            "group_spacing",
+            "group_respawn_dist",
+            "cost_comfort",
+            "cost_factor",
+            "danger_distance",
+            "potential_factor",
+            "discomfort_factor",
+            "robot_min_start_goal",
+        )
+        for name in nonnegative:
+            if getattr(self, name) < 0:
+                raise bad(name, "must be >= 0")
+        for lo, hi in (
+            ("human_radius_min", "human_radius_max"),
+            ("human_v_pref_min", "human_v_pref_max"),
+            ("neighbor_dist_min", "neighbor_dist_max"),
+        ):
+            if getattr(self, hi) < getattr(self, lo):
+                raise bad(hi, f"must be >= {lo} ({getattr(self, lo)})")
+        if self.human_pref_speed_cap is not None and self.human_pref_speed_cap <= 0:
+            raise bad("human_pref_speed_cap", "must be > 0 or None")
+        if not 0.0 < self.collaboration <= 1.0:
+            raise bad("collaboration", "must be in (0, 1]")
+        if not 0.0 <= self.goal_change_prob <= 1.0:
+            raise bad("goal_change_prob", "must be in [0, 1]")
+        if not 0.0 < self.aci_alpha < 1.0:
+            raise bad("aci_alpha", "must be in (0, 1)")
+        if self.max_observed_humans < 1:
+            raise bad("max_observed_humans", "must be >= 1")
+        if self.predict_steps < 1:
+            raise bad("predict_steps", "must be >= 1")
+        if not 0 <= self.cost_predicted_steps <= self.predict_steps:
+            raise bad("cost_predicted_steps", f"must be in [0, predict_steps={self.predict_steps}]")
+        if not 0 <= self.num_rushing <= self.num_humans:
+            raise bad("num_rushing", f"must be in [0, num_humans={self.num_humans}]")
+        if not 0 <= self.num_human_agents <= self.num_humans:
+            raise bad("num_human_agents", f"must be in [0, num_humans={self.num_humans}]")
+        if self.groups and self.num_humans == 1:
+            raise bad("num_humans", "must be 0 or >= 2 with groups=True")
+        if self.groups and self.human_model != "orca":
+            raise bad(
+                "human_model", "must be 'orca' with groups=True (group_model 'moussaid' is not implemented)"
+            )
+        if self.group_model != "orca":
+            raise bad("group_model", "'moussaid' is not implemented; use 'orca'")
+        if self.groups and self.layout != "circle":
+            raise bad("groups", "is only defined for layout='circle'")
+        if self.layout == "dense":
+            if not 0.0 <= self.density <= 1.0:
+                raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
+            if self.num_humans != round(DENSE_AREA * self.density):
+                raise bad(
+                    "num_humans", f"must equal round(64 * density) = {round(DENSE_AREA * self.density)}"
+                )
+            # Area check: humans (inflated by half the gap) must not cover more than ~50 % of Q, beyond which
+            # rejection sampling stalls (random close packing of discs is ~55 %).
+            cover = (
+                self.num_humans * math.pi * (self.human_radius_max + 0.5 * self.dense_gap) ** 2 / DENSE_AREA
+            )
+            if cover > 0.5:
+                raise bad(
+                    "density", f"is too high to place people: discs would cover {cover:.0%} of the region"
+                )
+        elif not 0.0 <= self.density <= 1.0:
+            raise bad("density", "must be in [0, 1] people/m^2")
+        if self.layout == "circle" and self.num_humans > 0:
+            # Spawn capacity on the circle: each human needs an arc of about 2 r_max + clearance.
+            need = self.num_humans * (2 * self.human_radius_max + self.spawn_clearance)
+            if need > 2 * math.pi * self.circle_radius * 1.5:
+                raise bad("num_humans", "is too many to place on the crossing circle")
+
+    # --- derived --------------------------------------------------------------------------------------
+    @property
+    def obs_steps(self) -> int:
+        """K used in the observation: ``predict_steps``, or 0 with ``predictor="none"``."""
+        return 0 if self.predictor == "none" else self.predict_steps
+
+    @property
+    def flat_size(self) -> int:
+        """Length of the flat observation: 10 + N_o (3K + 3) (370 by default)."""
+        return 10 + self.max_observed_humans * (3 * self.obs_steps + 3)
+
+    @property
+    def goal_change_period(self) -> int:
+        """Goal-change period in steps (0 = never)."""
+        if self.goal_change_interval <= 0:
+            return 0
+        return max(1, round(self.goal_change_interval / self.dt))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain ``dict`` of the fields (round-trips through ``CrowdConfig(**d)``)."""
+        return asdict(self)
+
+    def replace(self, **overrides: Any) -> CrowdConfig:
+        """Copy with ``overrides`` applied (validated)."""
+        return replace(self, **overrides)
+
+    @classmethod
+    def preset(cls, scenario: str = "default", **overrides: Any) -> CrowdConfig:
+        """Config of a named scenario (spec §7), with ``overrides`` applied on top.
+
+        * ``"default"`` – 20 ORCA humans, circle crossing (Table I, in distribution).
+        * ``"rushing"`` – 16 ORCA humans + 4 rushing humans (2 m/s, uncapped, no yielding; our definition).
+        * ``"social_force"`` – 20 humans with the CrowdNav social-force model (A = 2, B = 1, KI = 1).
+        * ``"groups"`` – ORCA humans in cohesive groups of 2–4 (our definition, §6.3).
+        * ``"square"`` – CrowdNav square crossing, W = 10 m.
+        * ``"dense"`` – round(64 ρ) humans wandering in [-4, 4]^2 (ρ = ``density``, default 0.5), fixed radius
+          0.3 m, ORCA safety space 0.05 m, robot (-3, 0) → (3, 0), humans see the robot, no goal changes.
+
+        ``max_cycles`` is accepted as an alias of ``max_steps``. Unknown keywords raise ``ValueError``.
+        """
+        if scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
+        overrides = dict(overrides)
+        if "max_cycles" in overrides:
+            cycles = overrides.pop("max_cycles")
+            if "max_steps" in overrides and overrides["max_steps"] != cycles:
+                raise ValueError("max_cycles and max_steps disagree")
+            overrides["max_steps"] = cycles
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown CrowdConfig field(s) {unknown}")
+        base: dict[str, Any] = {"scenario": scenario}
+        if scenario == "rushing":
+            n = overrides.get("num_humans", 20)
+            base["num_rushing"] = round(0.2 * n)
+        elif scenario == "social_force":
+            base["human_model"] = "sf"
+        elif scenario == "groups":
+            base["groups"] = True
+        elif scenario == "square":
+            base["layout"] = "square"
+        elif scenario == "dense":
+            density = overrides.get("density", 0.5)
+            base.update(
+                layout="dense",
+                density=density,
+                human_radius_min=0.3,
+                human_radius_max=0.3,
+                safety_space=0.05,
+                robot_visible=True,
+                goal_change_interval=0.0,
+            )
+            if isinstance(density, (int, float)) and not isinstance(density, bool) and math.isfinite(density):
+                base["num_humans"] = round(DENSE_AREA * float(density))
+        base.update(overrides)
+        return cls(**base)

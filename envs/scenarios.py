@@ -1,0 +1,332 @@
+"""Spawn, goal-change and respawn samplers of the crowd scenarios (``shared/spec/crowd.md`` §1, §6.3, §6.4).
+
+Every function works on one env ``b`` of a :class:`~crowdgrid.envs.state.CrowdState` and draws from that
+env's own ``np.random.Generator``, so a batch of B envs reproduces B single envs seeded alike.
+
+* **Circle crossing** (CrowdNav): start R(cos θ, sin θ) + n, n ~ U(-1, 1)^2 (``faithful``: U(0, 2)^2),
+  goal = -start; the start is redrawn while within r_h + r_j + 0.25 m of any other agent's position or goal.
+* **Square crossing** (Chen et al. 2019): start on a random side, goal on the opposite side.
+* **Dense** (after Trautman et al. 2013): uniform placement in [-4, 4]^2, uniform waypoints, no teleport.
+* **Groups** (our definition, :mod:`crowdgrid.agents.groups`): the centre follows circle crossing with the
+  group's extent as clearance; members stand line-abreast and share the goal -centre.
+* **Rushing** (our definition): slots 0..num_rushing-1 get v_pref = v_max = 2 m/s for the whole episode.
+
+Rejection sampling is bounded: at reset a failure raises ``ValueError`` naming the field to change; during an
+episode (respawn, goal change) the last draw is kept so a step never fails.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
+from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
+from crowdgrid.envs.state import CrowdState
+
+__all__ = ["change_goals", "reset_env", "respawn"]
+
+_MAX_TRIES = 2000
+
+
+def _clear(point: np.ndarray, others: np.ndarray, min_dist: np.ndarray) -> bool:
+    """True if ``point`` (2,) is at least ``min_dist`` (n,) from every row of ``others`` (n, 2)."""
+    if others.shape[0] == 0:
+        return True
+    d2 = np.sum((others - point) ** 2, axis=1)
+    return bool(np.all(d2 >= min_dist * min_dist))
+
+
+def _draw_attributes(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
+    """Radius, preferred speed, ORCA neighbour distance and v_max of human ``h`` (at creation/respawn)."""
+    cfg = state.config
+    state.radius[b, h] = rng.uniform(cfg.human_radius_min, cfg.human_radius_max)
+    state.v_pref[b, h] = rng.uniform(cfg.human_v_pref_min, cfg.human_v_pref_max)
+    state.neighbor_dist[b, h] = rng.uniform(cfg.neighbor_dist_min, cfg.neighbor_dist_max)
+    if state.rushing[b, h]:
+        state.v_pref[b, h] = cfg.rushing_speed
+    state.max_speed[b, h] = state.v_pref[b, h]
+    state.velocity[b, h] = 0.0
+
+
+def _others(state: CrowdState, b: int, exclude: np.ndarray, placed: np.ndarray) -> np.ndarray:
+    """Indices of agents (robot included) that are placed and not excluded."""
+    keep = placed.copy()
+    keep[exclude] = False
+    return np.flatnonzero(keep)
+
+
+def _circle_point(cfg: CrowdConfig, rng: np.random.Generator) -> np.ndarray:
+    theta = rng.uniform(0.0, 2.0 * math.pi)
+    if cfg.faithful:
+        noise = rng.uniform(0.0, 2.0, 2)
+    else:
+        noise = rng.uniform(-1.0, 1.0, 2)
+    return cfg.circle_radius * np.array([math.cos(theta), math.sin(theta)]) + noise
+
+
+def _spawn_circle(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """Circle-crossing start/goal for human ``h``; returns False if the redraw rule never held."""
+    others = _others(state, b, np.array([h]), placed)
+    min_dist = state.radius[b, h] + state.radius[b, others] + state.config.spawn_clearance
+    pts = np.concatenate([state.position[b, others], state.goal[b, others]])
+    md = np.concatenate([min_dist, min_dist])
+    ok = False
+    for _ in range(_MAX_TRIES):
+        start = _circle_point(state.config, rng)
+        if _clear(start, pts, md):
+            ok = True
+            break
+    state.position[b, h] = start
+    state.goal[b, h] = -start
+    return ok
+
+
+def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    cfg = state.config
+    half = 0.5 * cfg.square_width
+    others = _others(state, b, np.array([h]), placed)
+    md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
+    ok = False
+    for _ in range(_MAX_TRIES):
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        start = np.array([side * rng.uniform(0.0, half), rng.uniform(-half, half)])
+        if _clear(start, state.position[b, others], md):
+            ok = True
+            break
+    state.position[b, h] = start
+    return ok
+
+
+def _square_goal(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """Goal on the side opposite the human's current x (its start side)."""
+    cfg = state.config
+    half = 0.5 * cfg.square_width
+    side = 1.0 if state.position[b, h, 0] >= 0.0 else -1.0
+    others = _others(state, b, np.array([h]), placed)
+    md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
+    ok = False
+    for _ in range(_MAX_TRIES):
+        goal = np.array([-side * rng.uniform(0.0, half), rng.uniform(-half, half)])
+        if _clear(goal, state.goal[b, others], md):
+            ok = True
+            break
+    state.goal[b, h] = goal
+    return ok
+
+
+def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """Uniform start in Q; edge gap >= dense_gap to humans, r_h + r_r + clearance to the robot start/goal."""
+    cfg = state.config
+    N = state.num_humans
+    others = _others(state, b, np.array([h, N]), placed)
+    md_h = state.radius[b, h] + state.radius[b, others] + cfg.dense_gap
+    rob = state.radius[b, h] + state.radius[b, N] + cfg.spawn_clearance
+    pts = np.concatenate([state.position[b, others], state.position[b, N : N + 1], state.goal[b, N : N + 1]])
+    md = np.concatenate([md_h, [rob, rob]])
+    lim = DENSE_HALF_WIDTH - state.radius[b, h]
+    ok = False
+    for _ in range(_MAX_TRIES):
+        p = rng.uniform(-lim, lim, 2)
+        if _clear(p, pts, md):
+            ok = True
+            break
+    state.position[b, h] = p
+    return ok
+
+
+def _dense_waypoint(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
+    lim = DENSE_HALF_WIDTH - state.radius[b, h]
+    state.goal[b, h] = rng.uniform(-lim, lim, 2)
+
+
+def _group_members(state: CrowdState, b: int, g: int) -> np.ndarray:
+    return np.flatnonzero(state.group[b, :-1] == g)
+
+
+def _spawn_group(state: CrowdState, b: int, g: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """New attributes, a circle-crossing centre and line-abreast positions for group ``g``."""
+    cfg = state.config
+    members = _group_members(state, b, g)
+    for h in members:
+        _draw_attributes(state, b, h, rng)
+    offsets = formation_offsets(state.radius[b, members], cfg.group_spacing)
+    state.formation_offset[b, members] = offsets
+    extent = float(np.max(np.abs(offsets) + state.radius[b, members]))
+    s = group_speed(state.v_pref[b, members], cfg.human_pref_speed_cap)
+    state.max_speed[b, members] = GROUP_SPEED_FACTOR * s
+    others = _others(state, b, members, placed)
+    md = extent + state.radius[b, others] + cfg.spawn_clearance
+    pts = np.concatenate([state.position[b, others], state.goal[b, others]])
+    md2 = np.concatenate([md, md])
+    ok = False
+    for _ in range(_MAX_TRIES):
+        centre = _circle_point(cfg, rng)
+        if _clear(centre, pts, md2):
+            ok = True
+            break
+    goal = -centre
+    heading = goal - centre
+    heading /= max(float(np.linalg.norm(heading)), 1e-12)
+    perp = np.array([-heading[1], heading[0]])
+    state.position[b, members] = centre + offsets[:, None] * perp
+    state.goal[b, members] = goal
+    state.velocity[b, members] = 0.0
+    return ok
+
+
+def _reset_robot(state: CrowdState, b: int, rng: np.random.Generator) -> None:
+    cfg = state.config
+    N = state.num_humans
+    state.radius[b, N] = cfg.robot_radius
+    state.v_pref[b, N] = cfg.robot_v_pref
+    state.max_speed[b, N] = cfg.robot_v_pref
+    state.neighbor_dist[b, N] = 0.0
+    state.velocity[b, N] = 0.0
+    if cfg.layout == "dense":
+        state.position[b, N] = (-3.0, 0.0)
+        state.goal[b, N] = (3.0, 0.0)
+        return
+    a = cfg.arena_half_width
+    for _ in range(_MAX_TRIES):
+        start = rng.uniform(-a, a, 2)
+        goal = rng.uniform(-a, a, 2)
+        if np.linalg.norm(start - goal) >= cfg.robot_min_start_goal:
+            break
+    else:
+        raise ValueError(
+            "CrowdConfig.robot_min_start_goal is unreachable inside arena_half_width "
+            f"({cfg.robot_min_start_goal} m in a {2 * a} m square)"
+        )
+    state.position[b, N] = start
+    state.goal[b, N] = goal
+
+
+def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
+    """Fresh episode for env ``b``: robot first, then humans (or groups) one by one."""
+    cfg = state.config
+    N = state.num_humans
+    state.rushing[b] = False
+    state.rushing[b, : cfg.num_rushing] = True
+    state.group[b] = -1
+    state.formation_offset[b] = 0.0
+    state.position[b] = 0.0
+    state.goal[b] = 0.0
+    state.velocity[b] = 0.0
+    _reset_robot(state, b, rng)
+    placed = np.zeros(N + 1, bool)
+    placed[N] = True
+    if cfg.groups and N > 0:
+        sizes = partition_groups(N, rng)
+        start = 0
+        for g, s in enumerate(sizes):
+            state.group[b, start : start + s] = g
+            start += s
+        for g in range(len(sizes)):
+            if not _spawn_group(state, b, g, rng, placed):
+                raise ValueError("CrowdConfig.num_humans is too large to place the groups on the circle")
+            placed[_group_members(state, b, g)] = True
+        return
+    for h in range(N):
+        _draw_attributes(state, b, h, rng)
+        if cfg.layout == "circle":
+            ok = _spawn_circle(state, b, h, rng, placed)
+            name = "num_humans"
+        elif cfg.layout == "square":
+            ok = _square_start(state, b, h, rng, placed)
+            placed[h] = True
+            ok = _square_goal(state, b, h, rng, placed) and ok
+            name = "num_humans"
+        else:
+            ok = _dense_point(state, b, h, rng, placed)
+            _dense_waypoint(state, b, h, rng)
+            name = "density"
+        if not ok:
+            raise ValueError(f"CrowdConfig.{name} is too high to place people ({N} humans); lower it")
+        placed[h] = True
+
+
+def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
+    """Periodic goal change of env ``b``: each human (or group) w.p. ``goal_change_prob`` gets a new goal."""
+    cfg = state.config
+    N = state.num_humans
+    placed = np.ones(N + 1, bool)
+    if cfg.groups:
+        n_groups = int(state.group[b, :-1].max()) + 1 if N > 0 else 0
+        for g in range(n_groups):
+            if rng.random() >= cfg.goal_change_prob:
+                continue
+            members = _group_members(state, b, g)
+            s = group_speed(state.v_pref[b, members], None)
+            others = _others(state, b, members, placed)
+            extent = float(np.max(np.abs(state.formation_offset[b, members]) + state.radius[b, members]))
+            md = extent + state.radius[b, others] + cfg.spawn_clearance
+            pts = np.concatenate([state.position[b, others], state.goal[b, others]])
+            md2 = np.concatenate([md, md])
+            for _ in range(_MAX_TRIES):
+                goal = _goal_change_point(cfg, s, rng)
+                if _clear(goal, pts, md2):
+                    break
+            state.goal[b, members] = goal
+        return
+    for h in range(N):
+        if rng.random() >= cfg.goal_change_prob:
+            continue
+        if cfg.layout == "square":
+            _square_goal(state, b, h, rng, placed)
+            continue
+        others = _others(state, b, np.array([h]), placed)
+        md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
+        pts = np.concatenate([state.position[b, others], state.goal[b, others]])
+        md2 = np.concatenate([md, md])
+        for _ in range(_MAX_TRIES):
+            goal = _goal_change_point(cfg, float(state.v_pref[b, h]), rng)
+            if _clear(goal, pts, md2):
+                break
+        state.goal[b, h] = goal
+
+
+def _goal_change_point(cfg: CrowdConfig, v_pref: float, rng: np.random.Generator) -> np.ndarray:
+    theta = rng.uniform(0.0, 2.0 * math.pi)
+    xi = rng.uniform(-cfg.goal_change_noise, cfg.goal_change_noise, 2)
+    return cfg.circle_radius * np.array([math.cos(theta), math.sin(theta)]) + v_pref * xi
+
+
+def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
+    """Re-create the humans of env ``b`` that reached their goal; returns the (N,) mask of re-created ones.
+
+    Circle and square layouts: the slot gets a new human (new attributes, new start and goal, v = 0).
+    Dense layout: the human only draws a new waypoint (no teleport; the mask stays False).
+    Groups: the whole group respawns when its centroid is within ``group_respawn_dist`` of its goal.
+    """
+    cfg = state.config
+    N = state.num_humans
+    mask = np.zeros(N, bool)
+    if N == 0:
+        return mask
+    pos = state.position[b, :N]
+    goal = state.goal[b, :N]
+    placed = np.ones(N + 1, bool)
+    if cfg.groups:
+        n_groups = int(state.group[b, :N].max()) + 1
+        for g in range(n_groups):
+            members = _group_members(state, b, g)
+            centre = pos[members].mean(axis=0)
+            if np.linalg.norm(goal[members[0]] - centre) < cfg.group_respawn_dist:
+                _spawn_group(state, b, g, rng, placed)
+                mask[members] = True
+        return mask
+    arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)
+    for h in arrived:
+        if cfg.layout == "dense":
+            _dense_waypoint(state, b, h, rng)
+            continue
+        _draw_attributes(state, b, h, rng)
+        if cfg.layout == "circle":
+            _spawn_circle(state, b, h, rng, placed)
+        else:
+            _square_start(state, b, h, rng, placed)
+            _square_goal(state, b, h, rng, placed)
+        mask[h] = True
+    return mask

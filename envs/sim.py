@@ -1,0 +1,519 @@
+"""Pure batched core of the crowd env: reset and step B envs at once (numpy + Numba; no PettingZoo/Gym/Ray).
+
+Implements ``shared/spec/crowd.md`` §1–§4 for the CrowdNav++ setting (Liu et al., ICRA 2023) as used by
+GenSafeNav (Yao et al., CoRL 2025). One call of :func:`step` does, for every env (all tests on the post-step
+state):
+
+1. norm-rescale the robot action to v_pref (NaN/inf or a wrong shape raise ``ValueError``);
+2. compute all human velocities synchronously from the state at t (ORCA, social force, groups);
+3. integrate p ← p + v·dt, n ← n + 1;
+4. test collision (∃h: ‖p_r − p_h‖ − r_r − r_h < 0) and success (‖p_r − g_r‖ < r_r); collision wins;
+5. reward (first matching row): collision −20 / success +10 / danger (d_min < 0.25 m: 0 and Φ frozen) /
+   otherwise 2(Φ − d), Φ ← d; ``reward="crowdnavpp"`` pays (d_min − 0.25)·10·dt on danger and adds the
+   CrowdNav++ predicted-collision term (it pairs the robot position with the predictions of the same
+   state, as CrowdNav++'s ``calc_reward`` does, so it is added after step 7);
+6. goal changes (every 5 s), then respawns;
+7. sense (visibility), update predictions + DtACI (:class:`crowdgrid.envs.uncertainty.UncertaintyPipeline`),
+   cost (:func:`crowdgrid.envs.cost.intrusion_cost`) and, with ``metrics=True``, the ITR probe.
+
+terminated = collision ∨ success; truncated = (n ≥ max_steps) ∧ ¬terminated (no timeout penalty).
+
+Envs listed in ``reset_envs`` are reset instead of stepped (Gymnasium's NEXT_STEP auto-reset), so each env is
+sensed exactly once per call. Every env draws from its own ``np.random.Generator`` (``rngs[b]``); the
+uncertainty pipeline (one object for the batch) draws from ``uncertainty_rng`` (B = 1: the env's generator).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crowdgrid.agents.groups import formation_velocities
+from crowdgrid.envs import scenarios
+from crowdgrid.envs.config import CrowdConfig
+from crowdgrid.envs.state import CrowdState, allocate_state
+
+__all__ = [
+    "EVENTS",
+    "ITR_DISTANCE",
+    "StepResult",
+    "clip_actions",
+    "human_velocities",
+    "make_state",
+    "reset",
+    "rollout_truth",
+    "step",
+]
+
+EVENTS: tuple[str, ...] = ("none", "danger", "timeout", "success", "collision")
+"""``StepResult.event`` codes index this tuple (``infos["robot_0"]["event"]``)."""
+EVENT_NONE, EVENT_DANGER, EVENT_TIMEOUT, EVENT_SUCCESS, EVENT_COLLISION = range(5)
+
+ITR_DISTANCE = 0.6
+"""ITR intrusion threshold [m]: r_r + a fixed 0.3 m human radius (spec §5, §9 #12)."""
+ITR_STEPS = 5
+"""Ground-truth horizon of the ITR probe [steps]."""
+_CROWDNAVPP_HUMAN_RADIUS = 0.3  # CrowdNav++'s fixed human radius in its predicted-collision term [m]
+
+
+@dataclass(slots=True)
+class StepResult:
+    """Per-env outputs of :func:`step` / :func:`reset` (all (B,) unless noted)."""
+
+    reward: np.ndarray  # (B,) float64
+    terminated: np.ndarray  # (B,) bool
+    truncated: np.ndarray  # (B,) bool
+    event: np.ndarray  # (B,) int8, index into EVENTS
+    cost: np.ndarray  # (B,) float64
+    cost_current: np.ndarray  # (B,) float64
+    cost_predicted: np.ndarray  # (B,) float64
+    min_distance: np.ndarray  # (B,) [m] min edge distance robot–human (inf without humans)
+    respawned: np.ndarray  # (B, N) bool, humans re-created this step
+    was_reset: np.ndarray  # (B,) bool, env reset in this call (auto-reset)
+    truth: np.ndarray | None = (
+        None  # (B, N, 5, 2) [m] ground-truth futures (metrics=True / predictor "truth")
+    )
+    future_min_distance: np.ndarray | None = None  # (B,) [m] ITR probe min_{h,k}‖p_r − p^GT‖ (metrics=True)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# kernels
+_KERNELS: dict[str, object] = {}
+
+
+def _kernel(name: str):
+    """Lazy import of the agents engineer's behaviour kernels (keeps ``import crowdgrid.envs`` light)."""
+    fn = _KERNELS.get(name)
+    if fn is None:
+        if name == "orca":
+            from crowdgrid.agents.orca import orca_step as fn
+        else:
+            from crowdgrid.agents.social_force import social_force_step as fn
+        _KERNELS[name] = fn
+    return fn
+
+
+def _uncertainty_pipeline(config: CrowdConfig, num_envs: int):
+    """The uncertainty engineer's pipeline, or None while ``crowdgrid.envs.uncertainty`` is unavailable."""
+    try:
+        from crowdgrid.envs.uncertainty import UncertaintyPipeline
+    except ImportError:  # pragma: no cover - only before that module landed
+        return None
+    return UncertaintyPipeline(
+        num_envs,
+        config.num_humans,
+        predictor=config.predictor,
+        uncertainty=config.uncertainty,
+        dt=config.dt,
+        horizon=config.predict_steps,
+        alpha=config.aci_alpha,
+        aci_loss=config.aci_loss,
+        mode=config.aci_mode,
+    )
+
+
+def _intrusion_cost():
+    try:
+        from crowdgrid.envs.cost import intrusion_cost
+    except ImportError:  # pragma: no cover
+        return None
+    return intrusion_cost
+
+
+# ----------------------------------------------------------------------------------------------------------
+def make_state(config: CrowdConfig, num_envs: int = 1) -> CrowdState:
+    """Allocate the state of ``num_envs`` envs with its uncertainty pipeline (call :func:`reset` next)."""
+    state = allocate_state(config, num_envs)
+    state.compute[:, : config.num_human_agents] = False
+    state.uncertainty = _uncertainty_pipeline(config, state.num_envs)
+    return state
+
+
+def clip_actions(actions: np.ndarray, v_pref: np.ndarray, name: str = "robot_0") -> np.ndarray:
+    """Validate (B, 2) velocity commands [m/s] and norm-rescale those longer than ``v_pref`` (B,).
+
+    Raises ``ValueError`` naming ``name`` for a wrong shape or non-finite entries.
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    B = v_pref.shape[0]
+    if a.shape == (2,) and B == 1:
+        a = a.reshape(1, 2)
+    if a.shape != (B, 2):
+        raise ValueError(f"action of {name} must have shape {(2,) if B == 1 else (B, 2)}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"action of {name} must be finite, got {a.tolist()}")
+    speed = np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2)
+    over = speed > v_pref
+    if over.any():
+        a = a.copy()
+        a[over] *= (v_pref[over] / speed[over])[:, None]
+    return a
+
+
+def _preferred_velocity(config: CrowdConfig, position, goal, v_pref, rushing, out_pref):
+    """ORCA preferred velocities u_i = unit(g − p)·min(‖g − p‖, cap or v_pref); rushers: min(‖g − p‖, 2)."""
+    diff = goal - position
+    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+    cap = config.human_pref_speed_cap
+    speed = np.minimum(dist, v_pref if cap is None else cap)
+    if config.num_rushing:
+        speed = np.where(rushing, np.minimum(dist, config.rushing_speed), speed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(dist > 0.0, speed / np.where(dist > 0.0, dist, 1.0), 0.0)
+    np.multiply(diff, scale[..., None], out=out_pref)
+
+
+def human_velocities(
+    config: CrowdConfig,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    goal: np.ndarray,
+    radius: np.ndarray,
+    v_pref: np.ndarray,
+    max_speed: np.ndarray,
+    neighbor_dist: np.ndarray,
+    rushing: np.ndarray,
+    group: np.ndarray,
+    formation_offset: np.ndarray,
+    compute: np.ndarray,
+    perceived: np.ndarray,
+    max_neighbors: np.ndarray,
+) -> np.ndarray:
+    """New velocities (B, A, 2) of all agents from the state at t (rows with ``compute=False`` unchanged).
+
+    ORCA (§6.1) with groups (§6.3) and rushing humans (§6.4), or social force (§6.2), via the kernels of
+    :mod:`crowdgrid.agents.orca` / :mod:`crowdgrid.agents.social_force`.
+    """
+    if config.human_model == "orca":
+        pref = np.empty_like(position)
+        _preferred_velocity(config, position, goal, v_pref, rushing, pref)
+        if config.groups:
+            cap = -1.0 if config.human_pref_speed_cap is None else float(config.human_pref_speed_cap)
+            formation_velocities(
+                position, goal, formation_offset, group, v_pref, cap, config.group_gain, pref, max_speed
+            )
+        return _kernel("orca")(
+            position,
+            velocity,
+            radius,
+            pref,
+            max_speed,
+            neighbor_dist,
+            max_neighbors,
+            compute,
+            perceived,
+            ~rushing,
+            group,
+            time_horizon=config.time_horizon,
+            time_horizon_obst=config.time_horizon_obst,
+            dt=config.dt,
+            safety_space=config.safety_space,
+            group_safety_space=config.group_safety_space,
+            collaboration=config.collaboration,
+        )
+    return _kernel("sf")(
+        position, velocity, radius, goal, v_pref, compute, perceived, dt=config.dt, model=config.human_model
+    )
+
+
+def _state_velocities(state: CrowdState) -> np.ndarray:
+    s = state
+    return human_velocities(
+        s.config, s.position, s.velocity, s.goal, s.radius, s.v_pref, s.max_speed, s.neighbor_dist,
+        s.rushing, s.group, s.formation_offset, s.compute, s.perceived, s.max_neighbors,
+    )  # fmt: skip
+
+
+def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
+    """Ground-truth future human positions (B, N, steps, 2) [m], rolled out with the active human model.
+
+    From the current (returned) state, with no goal changes or respawns; the robot keeps its current velocity
+    (it only matters when ``robot_visible``: otherwise the humans do not perceive it). API-driven humans keep
+    their velocity too. Used by the ``truth`` predictor and the ITR metric (spec §5). ``state`` is unchanged.
+    """
+    s = state
+    N = s.num_humans
+    out = np.empty((s.num_envs, N, steps, 2))
+    if N == 0 or steps == 0:
+        return out
+    position = s.position.copy()
+    velocity = s.velocity.copy()
+    max_speed = s.max_speed.copy()
+    dt = s.config.dt
+    for k in range(steps):
+        velocity = human_velocities(
+            s.config, position, velocity, s.goal, s.radius, s.v_pref, max_speed, s.neighbor_dist, s.rushing,
+            s.group, s.formation_offset, s.compute, s.perceived, s.max_neighbors,
+        )  # fmt: skip
+        position += velocity * dt
+        out[:, :, k] = position[:, :N]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+def _edge_distance(state: CrowdState) -> np.ndarray:
+    """(B, N) [m] ‖p_r − p_h‖ − r_r − r_h."""
+    rel = state.position[:, :-1] - state.position[:, -1:]
+    d = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+    return d - state.radius[:, :-1] - state.radius[:, -1:]
+
+
+def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: bool) -> np.ndarray | None:
+    """Step 7: visibility, predictions + conformal radii. Returns the ground-truth rollout if computed."""
+    cfg = state.config
+    edge = _edge_distance(state)
+    np.less_equal(edge, cfg.sensor_range, out=state.visible)
+    truth = rollout_truth(state, max(cfg.predict_steps, ITR_STEPS)) if need_truth else None
+    pipe = state.uncertainty
+    K = cfg.obs_steps
+    if pipe is not None:
+        t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
+        pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
+        if K:
+            state.predictions[...] = pipe.predictions
+            state.conformal_radius[...] = pipe.radius
+        state.prediction_valid[...] = pipe.prediction_valid
+    else:  # fallback while the uncertainty module is missing: predictions = current position, radii 0
+        if K:
+            state.predictions[...] = state.human_position[:, :, None, :]
+            state.conformal_radius[...] = 0.0
+        state.prediction_valid[...] = False
+    return truth
+
+
+def _cost(state: CrowdState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    cfg = state.config
+    B = state.num_envs
+    fn = _intrusion_cost()
+    if fn is None:  # pragma: no cover
+        z = np.zeros(B)
+        return z, z.copy(), z.copy()
+    kc = min(cfg.cost_predicted_steps, cfg.obs_steps)
+    return fn(
+        state.robot_position,
+        state.robot_radius,
+        state.human_position,
+        state.human_radius,
+        state.visible,
+        state.predictions[:, :, :kc],
+        state.conformal_radius[:, :, :kc],
+        state.prediction_valid,
+        comfort=cfg.cost_comfort,
+        factor=cfg.cost_factor,
+        dt=cfg.dt,
+    )
+
+
+def _crowdnavpp_prediction_penalty(state: CrowdState) -> np.ndarray:
+    """CrowdNav++'s term: min over visible h and k of −20/2^{k+1} if ‖p_r − p̂_{h,k}‖ < r_r + 0.3 m."""
+    cfg = state.config
+    K = cfg.obs_steps
+    if K == 0 or state.num_humans == 0:
+        return np.zeros(state.num_envs)
+    rel = state.predictions - state.robot_position[:, None, None, :]
+    hit = (
+        np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+        < state.robot_radius[:, None, None] + _CROWDNAVPP_HUMAN_RADIUS
+    )
+    hit &= state.visible[:, :, None]
+    penalties = cfg.collision_penalty / 2.0 ** np.arange(2, K + 2)  # (K,)
+    return np.min(np.where(hit, penalties, 0.0), axis=(1, 2))
+
+
+def _itr_probe(state: CrowdState, truth: np.ndarray) -> np.ndarray:
+    rel = truth[:, :, :ITR_STEPS] - state.robot_position[:, None, None, :]
+    if rel.shape[1] == 0:
+        return np.full(state.num_envs, np.inf)
+    return np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2).min(axis=(1, 2))
+
+
+def _reset_counters(state: CrowdState, envs: np.ndarray) -> None:
+    s = state
+    s.step_count[envs] = 0
+    d = s.position[envs, -1] - s.goal[envs, -1]
+    s.potential[envs] = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+    s.path_length[envs] = 0.0
+    s.episode_return[envs] = 0.0
+    s.episode_cost[envs] = 0.0
+    s.intrusion_steps[envs] = 0
+    s.intrusion_dist_sum[envs] = 0.0
+    s.done[envs] = False
+
+
+def _empty_result(state: CrowdState) -> StepResult:
+    B, N = state.num_envs, state.num_humans
+    return StepResult(
+        reward=np.zeros(B),
+        terminated=np.zeros(B, bool),
+        truncated=np.zeros(B, bool),
+        event=np.zeros(B, np.int8),
+        cost=np.zeros(B),
+        cost_current=np.zeros(B),
+        cost_predicted=np.zeros(B),
+        min_distance=np.full(B, np.inf),
+        respawned=np.zeros((B, N), bool),
+        was_reset=np.zeros(B, bool),
+    )
+
+
+def reset(
+    state: CrowdState,
+    rngs: list[np.random.Generator],
+    envs: np.ndarray | None = None,
+    uncertainty_rng: np.random.Generator | None = None,
+) -> StepResult:
+    """Reset the envs selected by ``envs`` ((B,) bool; None = all) and sense all envs (step 7).
+
+    Only call it with a subset when the other envs have not been sensed since their last step (the
+    vector env uses :func:`step` with ``reset_envs`` instead). Reset results carry zero reward and cost.
+    """
+    B = state.num_envs
+    if len(rngs) != B:
+        raise ValueError(f"need one generator per env: got {len(rngs)} for {B} envs")
+    envs = np.ones(B, bool) if envs is None else np.asarray(envs, bool)
+    urng = rngs[0] if uncertainty_rng is None else uncertainty_rng
+    for b in np.flatnonzero(envs):
+        scenarios.reset_env(state, int(b), rngs[b])
+    _reset_counters(state, envs)
+    if state.uncertainty is not None:
+        state.uncertainty.reset(urng, envs)
+    cfg = state.config
+    truth = _sense(state, urng, cfg.metrics or cfg.predictor == "truth")
+    res = _empty_result(state)
+    res.min_distance = _edge_distance(state).min(axis=1, initial=np.inf)
+    res.was_reset = envs.copy()
+    if cfg.metrics and truth is not None:
+        res.truth = truth[:, :, :ITR_STEPS]
+        res.future_min_distance = _itr_probe(state, truth)
+    return res
+
+
+def step(
+    state: CrowdState,
+    actions: np.ndarray,
+    rngs: list[np.random.Generator],
+    *,
+    reset_envs: np.ndarray | None = None,
+    human_actions: np.ndarray | None = None,
+    uncertainty_rng: np.random.Generator | None = None,
+) -> StepResult:
+    """Advance every env by one step (spec §2 order); envs in ``reset_envs`` are reset instead.
+
+    Args:
+        state: the batch state, modified in place.
+        actions: (B, 2) robot velocity commands [m/s] ((2,) accepted for B = 1); norm-rescaled to v_pref.
+        rngs: one generator per env.
+        reset_envs: (B,) bool, envs to reset instead of step (NEXT_STEP auto-reset); their result rows are
+            the reset ones (zero reward/cost, not terminated/truncated) and their actions are ignored.
+        human_actions: (B, k, 2) velocity commands [m/s] of the API-driven humans 0..k-1
+            (``num_human_agents = k``), norm-rescaled to their v_pref.
+        uncertainty_rng: generator of the shared uncertainty pipeline (default ``rngs[0]``).
+    """
+    cfg = state.config
+    B, N = state.num_envs, state.num_humans
+    if len(rngs) != B:
+        raise ValueError(f"need one generator per env: got {len(rngs)} for {B} envs")
+    urng = rngs[0] if uncertainty_rng is None else uncertainty_rng
+    resetting = np.zeros(B, bool) if reset_envs is None else np.asarray(reset_envs, bool)
+    stepping = ~resetting
+    if resetting.any():  # actions of envs being reset are ignored (they may be anything finite or not)
+        actions = np.array(actions, dtype=np.float64)
+        if actions.shape == (B, 2):
+            actions[resetting] = 0.0
+    # 1. action
+    action = clip_actions(actions, state.robot_v_pref)
+    # 2. human velocities from the state at t
+    new_velocity = _state_velocities(state)
+    new_velocity[:, -1] = action
+    k = cfg.num_human_agents
+    if k:
+        if human_actions is None:
+            raise ValueError(f"human_actions of shape {(B, k, 2)} is required with num_human_agents={k}")
+        ha = np.asarray(human_actions, dtype=np.float64)
+        if ha.shape != (B, k, 2):
+            raise ValueError(f"human_actions must have shape {(B, k, 2)}, got {ha.shape}")
+        if not np.isfinite(ha).all():
+            raise ValueError("human actions must be finite")
+        sp = np.sqrt(ha[..., 0] ** 2 + ha[..., 1] ** 2)
+        vp = state.v_pref[:, :k]
+        scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
+        new_velocity[:, :k] = ha * scale[..., None]
+    # 3. integrate
+    old_robot = state.robot_position.copy()
+    state.velocity[...] = new_velocity
+    state.position += new_velocity * cfg.dt
+    state.step_count += 1
+    moved = state.robot_position - old_robot
+    state.path_length += np.sqrt(moved[:, 0] ** 2 + moved[:, 1] ** 2)
+    # 4. tests
+    edge = _edge_distance(state)
+    d_min = edge.min(axis=1, initial=np.inf)
+    collision = d_min < 0.0
+    to_goal = state.robot_position - state.robot_goal
+    goal_dist = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
+    success = (goal_dist < state.robot_radius) & ~collision
+    danger = (d_min < cfg.danger_distance) & ~collision & ~success
+    terminated = collision | success
+    truncated = (state.step_count >= cfg.max_steps) & ~terminated
+    # 5. reward
+    progress = ~(collision | success | danger)
+    reward = np.where(progress, cfg.potential_factor * (state.potential - goal_dist), 0.0)
+    reward = np.where(collision, cfg.collision_penalty, reward)
+    reward = np.where(success, cfg.success_reward, reward)
+    if cfg.reward == "crowdnavpp":
+        reward = np.where(danger, (d_min - cfg.danger_distance) * cfg.discomfort_factor * cfg.dt, reward)
+    state.potential = np.where(progress, goal_dist, state.potential)
+    event = np.full(B, EVENT_NONE, np.int8)
+    event[danger] = EVENT_DANGER
+    event[truncated] = EVENT_TIMEOUT
+    event[success] = EVENT_SUCCESS
+    event[collision] = EVENT_COLLISION
+    # 6. goal changes, then respawns (skipped for envs being reset)
+    period = cfg.goal_change_period
+    respawned = np.zeros((B, N), bool)
+    for b in np.flatnonzero(stepping):
+        if period and state.step_count[b] % period == 0:
+            scenarios.change_goals(state, int(b), rngs[b])
+        respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+    if state.uncertainty is not None and respawned.any():
+        state.uncertainty.respawn(respawned)
+    # auto-reset envs (their step above is discarded)
+    if resetting.any():
+        for b in np.flatnonzero(resetting):
+            scenarios.reset_env(state, int(b), rngs[b])
+        _reset_counters(state, resetting)
+        if state.uncertainty is not None:
+            state.uncertainty.reset(urng, resetting)
+    # 7. sense, predict, DtACI, cost, probes
+    truth = _sense(state, urng, cfg.metrics or cfg.predictor == "truth")
+    cost, cost_current, cost_predicted = _cost(state)
+    if cfg.reward == "crowdnavpp":
+        reward = reward + _crowdnavpp_prediction_penalty(state)
+    done = terminated | truncated
+    res = StepResult(
+        reward=np.where(stepping, reward, 0.0),
+        terminated=terminated & stepping,
+        truncated=truncated & stepping,
+        event=np.where(stepping, event, EVENT_NONE).astype(np.int8),
+        cost=cost,
+        cost_current=cost_current,
+        cost_predicted=cost_predicted,
+        min_distance=np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf)),
+        respawned=respawned,
+        was_reset=resetting,
+    )
+    if resetting.any():
+        for arr in (res.cost, res.cost_current, res.cost_predicted):
+            arr[resetting] = 0.0
+    state.episode_return += res.reward
+    state.episode_cost += res.cost
+    state.done = done & stepping
+    if cfg.metrics and truth is not None:
+        fmd = _itr_probe(state, truth)
+        intr = stepping & ~done & (fmd < ITR_DISTANCE)
+        state.intrusion_steps += intr
+        state.intrusion_dist_sum += np.where(intr, fmd, 0.0)
+        res.truth = truth[:, :, :ITR_STEPS]
+        res.future_min_distance = fmd
+    return res

@@ -1,0 +1,154 @@
+"""The one state dataclass of the crowd env: B copies of the world, stacked on a leading axis.
+
+Agents share one set of arrays: slots ``0 .. N-1`` are the humans and slot ``N`` (the last) is the robot, so
+the behaviour kernels (:mod:`crowdgrid.agents.orca`) take the arrays without copying. The ``human_*`` and
+``robot_*`` properties are views of those slices. ``copy.deepcopy(state)`` gives an independent copy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crowdgrid.envs.config import CrowdConfig
+
+__all__ = ["CrowdState", "allocate_state"]
+
+
+@dataclass(slots=True, eq=False)
+class CrowdState:
+    """World state of B crowd envs (float64, SI units). Shapes use B envs, N humans, A = N + 1 agents."""
+
+    config: CrowdConfig
+    """The configuration every env in the batch runs."""
+    position: np.ndarray  # (B, A, 2) [m]; slot N is the robot
+    velocity: np.ndarray  # (B, A, 2) [m/s] velocity of the last step
+    goal: np.ndarray  # (B, A, 2) [m] current goal (a group's members share the group goal)
+    radius: np.ndarray  # (B, A) [m] physical radius
+    v_pref: np.ndarray  # (B, A) [m/s] preferred speed
+    max_speed: np.ndarray  # (B, A) [m/s] ORCA v_max (own v_pref; 1.3 s_g in groups; 2 for rushers)
+    neighbor_dist: np.ndarray  # (B, A) [m] ORCA neighbour distance D_i
+    rushing: np.ndarray  # (B, A) bool, rushing humans (do not yield)
+    group: np.ndarray  # (B, A) int64 group id (-1 = none)
+    formation_offset: np.ndarray  # (B, A) [m] signed lateral slot of a group member (0 outside groups)
+    compute: np.ndarray  # (B, A) bool, velocity computed by the human model (False: robot, API-driven humans)
+    perceived: np.ndarray  # (B, A) bool, neighbour candidate for the humans (robot: robot_visible)
+    max_neighbors: np.ndarray  # (B, A) int64 ORCA M_i (N: everybody else)
+    step_count: np.ndarray  # (B,) int64 steps n since reset
+    potential: np.ndarray  # (B,) [m] Φ, the goal distance at the last non-danger step
+    path_length: np.ndarray  # (B,) [m] robot path length Σ‖Δp_r‖
+    episode_return: np.ndarray  # (B,) undiscounted return
+    episode_cost: np.ndarray  # (B,) undiscounted cost
+    intrusion_steps: np.ndarray  # (B,) int64 ITR intrusion steps (metrics=True)
+    intrusion_dist_sum: np.ndarray  # (B,) [m] Σ of the intrusion minimum distances (metrics=True)
+    done: np.ndarray  # (B,) bool, episode over (terminated or truncated), awaiting reset
+    visible: np.ndarray  # (B, N) bool, inside the robot's sensor range
+    predictions: np.ndarray  # (B, N, K, 2) [m] world-frame predicted positions p̂_{h,k}
+    prediction_valid: np.ndarray  # (B, N) bool
+    conformal_radius: np.ndarray  # (B, N, K) [m] conformal radii r_{h,k}
+    uncertainty: Any = None
+    """``crowdgrid.envs.uncertainty.UncertaintyPipeline`` (history, predictions and DtACI state) or None."""
+
+    @property
+    def num_envs(self) -> int:
+        """B."""
+        return self.position.shape[0]
+
+    @property
+    def num_humans(self) -> int:
+        """N."""
+        return self.position.shape[1] - 1
+
+    @property
+    def human_position(self) -> np.ndarray:
+        """(B, N, 2) [m] view."""
+        return self.position[:, :-1]
+
+    @property
+    def human_velocity(self) -> np.ndarray:
+        """(B, N, 2) [m/s] view."""
+        return self.velocity[:, :-1]
+
+    @property
+    def human_goal(self) -> np.ndarray:
+        """(B, N, 2) [m] view."""
+        return self.goal[:, :-1]
+
+    @property
+    def human_radius(self) -> np.ndarray:
+        """(B, N) [m] view."""
+        return self.radius[:, :-1]
+
+    @property
+    def human_v_pref(self) -> np.ndarray:
+        """(B, N) [m/s] view."""
+        return self.v_pref[:, :-1]
+
+    @property
+    def robot_position(self) -> np.ndarray:
+        """(B, 2) [m] view."""
+        return self.position[:, -1]
+
+    @property
+    def robot_velocity(self) -> np.ndarray:
+        """(B, 2) [m/s] view."""
+        return self.velocity[:, -1]
+
+    @property
+    def robot_goal(self) -> np.ndarray:
+        """(B, 2) [m] view."""
+        return self.goal[:, -1]
+
+    @property
+    def robot_radius(self) -> np.ndarray:
+        """(B,) [m] view."""
+        return self.radius[:, -1]
+
+    @property
+    def robot_v_pref(self) -> np.ndarray:
+        """(B,) [m/s] view."""
+        return self.v_pref[:, -1]
+
+    @property
+    def time(self) -> np.ndarray:
+        """(B,) [s] simulated time n·dt."""
+        return self.step_count * self.config.dt
+
+
+def allocate_state(config: CrowdConfig, num_envs: int) -> CrowdState:
+    """Zero-filled state of ``num_envs`` envs (call :func:`crowdgrid.envs.sim.reset` before stepping)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+    B, N, K = int(num_envs), config.num_humans, config.obs_steps
+    A = N + 1
+    f = np.float64
+    return CrowdState(
+        config=config,
+        position=np.zeros((B, A, 2), f),
+        velocity=np.zeros((B, A, 2), f),
+        goal=np.zeros((B, A, 2), f),
+        radius=np.zeros((B, A), f),
+        v_pref=np.zeros((B, A), f),
+        max_speed=np.zeros((B, A), f),
+        neighbor_dist=np.zeros((B, A), f),
+        rushing=np.zeros((B, A), bool),
+        group=np.full((B, A), -1, np.int64),
+        formation_offset=np.zeros((B, A), f),
+        compute=np.concatenate([np.ones((B, N), bool), np.zeros((B, 1), bool)], axis=1),
+        perceived=np.concatenate([np.ones((B, N), bool), np.full((B, 1), config.robot_visible)], axis=1),
+        max_neighbors=np.full((B, A), N, np.int64),
+        step_count=np.zeros(B, np.int64),
+        potential=np.zeros(B, f),
+        path_length=np.zeros(B, f),
+        episode_return=np.zeros(B, f),
+        episode_cost=np.zeros(B, f),
+        intrusion_steps=np.zeros(B, np.int64),
+        intrusion_dist_sum=np.zeros(B, f),
+        done=np.zeros(B, bool),
+        visible=np.zeros((B, N), bool),
+        predictions=np.zeros((B, N, K, 2), f),
+        prediction_valid=np.zeros((B, N), bool),
+        conformal_radius=np.zeros((B, N, K), f),
+    )
