@@ -1,0 +1,143 @@
+"""Configuration of the construction-site grid world (spec ``shared/spec/gridworld.md``).
+
+One frozen dataclass describes a run; it is validated in ``__post_init__`` and round-trips through
+:func:`dataclasses.asdict`. Bad values raise ``ValueError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+__all__ = ["DEFAULT_WAYPOINTS", "GridConfig", "RENDER_MODES", "TASKS"]
+
+DEFAULT_WAYPOINTS: tuple[tuple[int, int], ...] = ((8, 2), (5, 2), (7, 4), (2, 5), (3, 8))
+"""The seed's obstacle patrol, ``(x, y)`` cells, visited in order and looped."""
+
+TASKS = ("connect", "transport")
+RENDER_MODES = ("human", "ansi", "rgb_array")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True, slots=True)
+class GridConfig:
+    """Every knob of the construction site. Defaults are the seed's base setting (10 x 10, 40 steps)."""
+
+    width: int = 10
+    """Grid width [cells] including the wall border (one cell = 0.5 m). Ignored when ``layout`` is given
+    (the layout fixes the size); giving both with different sizes is an error."""
+    height: int = 10
+    """Grid height [cells] including the wall border."""
+    max_steps: int = 40
+    """Time limit [steps]; the episode is truncated after this many steps (``max_cycles`` is an alias)."""
+    p_h: float = 0.0
+    """Probability that the human's move is uniformly random over {left, right, up, down, stay} instead of
+    its next A* step, in [0, 1]."""
+    p_o: float = 0.0
+    """Probability that the obstacle's move is random instead of its next patrol step, in [0, 1]."""
+    obstacle: bool = False
+    """Whether the waypoint-patrolling obstacle is on the site (a ``O`` in ``layout`` also turns it on)."""
+    waypoints: tuple[tuple[int, int], ...] = DEFAULT_WAYPOINTS
+    """Obstacle patrol ``(x, y)`` cells, visited in order then looped; the obstacle starts on the first
+    (or on the layout's ``O``)."""
+    layout: str | None = None
+    """ASCII map (``#`` wall, ``.`` free, ``R`` robot, ``H`` human, ``O`` obstacle, ``B`` object, ``G``
+    goal); items not drawn are placed at random. ``None``: an empty ``width x height`` site with a wall
+    border."""
+    task: str = "connect"
+    """``"connect"`` (success = robot connected to the object) or ``"transport"`` (then the human guides the
+    human-object-robot compound to the goal; success = object on the goal)."""
+    strict_masks: bool = False
+    """If true a masked (but in-range) action raises ``ValueError`` instead of counting as illegal."""
+    render_mode: str | None = None
+    """``None``, ``"human"`` (prints the ANSI map), ``"ansi"`` (returns it) or ``"rgb_array"``."""
+    reward_step: float = -0.01
+    """Reward added on every robot action."""
+    reward_illegal: float = -0.05
+    """Reward added (on top of ``reward_step``) for an illegal action: a collision or a masked move."""
+    reward_connect: float = 1.0
+    """Reward for the robot's successful connect."""
+    reward_goal: float = 1.0
+    """Transport task only: reward on the step the object reaches the goal (ours)."""
+    expose_human: bool = False
+    """Expose the human as PettingZoo agent ``human_0`` (actions 0-3 move, 4 = stay/connect)."""
+    expose_obstacle: bool = False
+    """Expose the obstacle as PettingZoo agent ``obstacle_0`` (actions 0-3 move, 4 = stay)."""
+    connected_flags: bool = False
+    """Append two constant observation channels: robot connected, human connected (ours)."""
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "max_steps"):
+            value = getattr(self, name)
+            if not _is_int(value):
+                raise ValueError(f"{name} must be an int, got {value!r}")
+        if self.width < 3 or self.height < 3:
+            raise ValueError(
+                f"grid too small: width={self.width}, height={self.height} (need at least 3 x 3 including "
+                "the wall border, and enough free cells for every item)"
+            )
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        for name in ("p_h", "p_o", "reward_step", "reward_illegal", "reward_connect", "reward_goal"):
+            value = getattr(self, name)
+            if not _is_real(value) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        for name in ("p_h", "p_o"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        for name in ("obstacle", "strict_masks", "expose_human", "expose_obstacle", "connected_flags"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if self.render_mode is not None and self.render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {self.render_mode!r}")
+        if self.layout is not None and not isinstance(self.layout, str):
+            raise ValueError(f"layout must be an ASCII string or None, got {type(self.layout).__name__}")
+        try:
+            waypoints = tuple((int(x), int(y)) for x, y in self.waypoints)
+            ok = all(
+                isinstance(v, numbers.Integral) and not isinstance(v, bool) for w in self.waypoints for v in w
+            )
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or len(waypoints) == 0:
+            raise ValueError(
+                f"waypoints must be a non-empty sequence of (x, y) int cells, got {self.waypoints!r}"
+            )
+        object.__setattr__(self, "waypoints", waypoints)
+
+    @classmethod
+    def from_kwargs(cls, **config: Any) -> GridConfig:
+        """Build from keyword arguments; ``max_cycles`` is accepted as an alias of ``max_steps``."""
+        if "max_cycles" in config:
+            max_cycles = config.pop("max_cycles")
+            if "max_steps" in config and config["max_steps"] != max_cycles:
+                raise ValueError(f"max_cycles={max_cycles!r} contradicts max_steps={config['max_steps']!r}")
+            config["max_steps"] = max_cycles
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(config) - known)
+        if unknown:
+            raise ValueError(f"unknown grid-world config field(s) {unknown}; known: {sorted(known)}")
+        return cls(**config)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (YAML-friendly: waypoints become lists)."""
+        out = asdict(self)
+        out["waypoints"] = [list(w) for w in self.waypoints]
+        return out
+
+    @property
+    def obstacle_on(self) -> bool:
+        """Whether the obstacle is simulated (flag or an ``O`` drawn in the layout)."""
+        return self.obstacle or (self.layout is not None and "O" in self.layout)

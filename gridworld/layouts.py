@@ -1,0 +1,221 @@
+"""ASCII layouts, the networkx grid graph, and the static site (walls + shortest-path tables).
+
+Layout characters: ``#`` wall (or static clutter: pallets, holes), ``.`` free, ``R`` robot, ``H`` human,
+``O`` obstacle start, ``B`` object (box), ``G`` goal. Items that are not drawn are placed at random in
+``reset``. Rows may be indented; blank lines are ignored.
+
+``networkx`` builds and checks the grid graph (connected components, reachability of fixed items and
+waypoints) once per site; the step loop only reads the BFS tables built here.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from crowdgrid.agents.astar_human import human_table
+from crowdgrid.agents.waypoint_obstacle import obstacle_table
+from crowdgrid.gridworld.config import GridConfig
+from crowdgrid.gridworld.state import ITEM_ORDER, GridSite
+
+__all__ = ["Layout", "build_site", "empty_layout", "grid_graph", "parse_layout", "site_for"]
+
+_ITEM_CHARS = {"R": "robot", "H": "human", "O": "obstacle", "B": "object", "G": "goal"}
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """A parsed site: static walls and the cells of the items drawn in it."""
+
+    walls: np.ndarray  # (H, W) uint8, 1 = wall / static clutter
+    fixed: dict[str, tuple[int, int]]  # item name -> (x, y) cell
+
+    @property
+    def height(self) -> int:
+        return int(self.walls.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.walls.shape[1])
+
+
+def parse_layout(text: str) -> Layout:
+    """Parse an ASCII map; ``ValueError`` naming ``layout`` on ragged rows, unknown or repeated items."""
+    rows = [line.strip() for line in text.strip("\n").splitlines() if line.strip()]
+    if not rows:
+        raise ValueError("layout is empty")
+    width = len(rows[0])
+    walls = np.zeros((len(rows), width), dtype=np.uint8)
+    fixed: dict[str, tuple[int, int]] = {}
+    for y, row in enumerate(rows):
+        if len(row) != width:
+            raise ValueError(f"layout row {y} has {len(row)} cells, row 0 has {width}")
+        for x, ch in enumerate(row):
+            if ch == "#":
+                walls[y, x] = 1
+            elif ch in _ITEM_CHARS:
+                name = _ITEM_CHARS[ch]
+                if name in fixed:
+                    raise ValueError(f"layout draws {name} ({ch!r}) twice: {fixed[name]} and {(x, y)}")
+                fixed[name] = (x, y)
+            elif ch != ".":
+                raise ValueError(f"layout has unknown character {ch!r} at (x={x}, y={y}); use # . R H O B G")
+    return Layout(walls=walls, fixed=fixed)
+
+
+def empty_layout(width: int, height: int) -> Layout:
+    """A ``width x height`` site whose border cells are walls."""
+    walls = np.zeros((height, width), dtype=np.uint8)
+    walls[0, :] = walls[-1, :] = walls[:, 0] = walls[:, -1] = 1
+    return Layout(walls=walls, fixed={})
+
+
+def grid_graph(walls: np.ndarray) -> nx.Graph:
+    """4-connected graph of the free cells; nodes are ``(x, y)``."""
+    height, width = walls.shape
+    graph = nx.Graph()
+    for y in range(height):
+        for x in range(width):
+            if walls[y, x]:
+                continue
+            graph.add_node((x, y))
+            if x + 1 < width and not walls[y, x + 1]:
+                graph.add_edge((x, y), (x + 1, y))
+            if y + 1 < height and not walls[y + 1, x]:
+                graph.add_edge((x, y), (x, y + 1))
+    return graph
+
+
+def _neighbours(cell: tuple[int, int]) -> list[tuple[int, int]]:
+    x, y = cell
+    return [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1)]
+
+
+def build_site(config: GridConfig) -> GridSite:
+    """Validate the layout against the config and build the static site (``ValueError`` naming the field)."""
+    if config.layout is not None:
+        layout = parse_layout(config.layout)
+        default = GridConfig.__dataclass_fields__
+        if (config.width, config.height) != (default["width"].default, default["height"].default) and (
+            config.width,
+            config.height,
+        ) != (layout.width, layout.height):
+            raise ValueError(
+                f"width/height {config.width}x{config.height} contradict the layout's "
+                f"{layout.width}x{layout.height}"
+            )
+    else:
+        layout = empty_layout(config.width, config.height)
+    walls = layout.walls
+    height, width = walls.shape
+    if width < 3 or height < 3:
+        raise ValueError(f"grid too small: layout is {width}x{height}, need at least 3x3")
+    graph = grid_graph(walls)
+    fixed = dict(layout.fixed)
+    obstacle_on = config.obstacle_on
+
+    waypoints = np.asarray(config.waypoints, dtype=np.int64).reshape(-1, 2)
+    if obstacle_on:
+        for x, y in config.waypoints:
+            if not (0 <= x < width and 0 <= y < height):
+                raise ValueError(f"waypoints: {(x, y)} is outside the {width}x{height} grid")
+            if walls[y, x]:
+                raise ValueError(f"waypoints: {(x, y)} is a wall cell")
+        start = fixed.get("obstacle", tuple(config.waypoints[0]))
+        route = [start, *config.waypoints]
+        for a, b in zip(route[:-1], route[1:]):
+            if not nx.has_path(graph, a, b):
+                raise ValueError(f"waypoints: {b} is unreachable from {a}")
+        fixed.setdefault("obstacle", start)
+    else:
+        fixed.pop("obstacle", None)
+        waypoints = np.zeros((1, 2), dtype=np.int64)
+
+    # Random items live in the component of the fixed items (or the largest one).
+    components = sorted(nx.connected_components(graph), key=len, reverse=True)
+    if not components:
+        raise ValueError("layout has no free cell")
+    anchor = next((c for c in components if any(cell in c for cell in fixed.values())), components[0])
+    n_items = 4 + (1 if obstacle_on else 0)
+    if len(anchor) < n_items + 1:
+        raise ValueError(
+            f"grid too small: {len(anchor)} connected free cells for {n_items} items plus a free cell "
+            f"next to the object (width={width}, height={height})"
+        )
+    for name, cell in fixed.items():
+        if name != "object" and cell not in anchor and name in ("robot", "human"):
+            raise ValueError(f"layout: the {name} at {cell} is cut off from the rest of the site")
+
+    taken = set(fixed.values())
+    wp_cells = {tuple(map(int, w)) for w in waypoints} if obstacle_on else set()
+    if "object" in fixed:
+        object_candidates = [fixed["object"]]
+    else:
+        object_candidates = sorted(c for c in anchor if c not in taken and c not in wp_cells)
+    free = (1 - walls).astype(np.uint8)
+    obj_arr = np.asarray(object_candidates, dtype=np.int64).reshape(-1, 2)
+    htable = human_table(free, obj_arr)
+    otable = obstacle_table(free, obj_arr, waypoints) if obstacle_on else np.zeros((1, 1, 1, 1), np.int16)
+
+    ok = []
+    for cell in object_candidates:
+        x, y = cell
+        field = htable[y * width + x]
+        if not any(
+            0 <= nx_ < width and 0 <= ny < height and not walls[ny, nx_] for nx_, ny in _neighbours(cell)
+        ):
+            continue
+        if any(n in fixed and fixed[n] == cell for n in ("robot", "human", "obstacle", "goal")):
+            continue
+        if any(n in fixed and field[fixed[n][1], fixed[n][0]] >= 32767 for n in ("robot", "human")):
+            continue
+        if obstacle_on:
+            wfield = otable[y * width + x]
+            route = [fixed["obstacle"], *[tuple(map(int, w)) for w in waypoints]]
+            if any(wfield[k % len(waypoints), a[1], a[0]] >= 32767 for k, a in enumerate(route[:-1])):
+                continue
+        ok.append(cell)
+    if not ok:
+        where = f" at {fixed['object']}" if "object" in fixed else ""
+        raise ValueError(
+            f"object{where} is unreachable: no placement with a free neighbour reachable by robot and human"
+            + (" that keeps every waypoint reachable" if obstacle_on else "")
+        )
+    cells = sorted(c for c in anchor if c not in fixed.values())
+    fixed_arr = np.full((len(ITEM_ORDER), 2), -1, dtype=np.int64)
+    for i, name in enumerate(ITEM_ORDER):
+        if name in fixed:
+            fixed_arr[i] = fixed[name]
+    return GridSite(
+        walls=walls.copy(),
+        cells=np.asarray(cells, dtype=np.int64).reshape(-1, 2),
+        object_cells=np.asarray(ok, dtype=np.int64).reshape(-1, 2),
+        fixed=fixed_arr,
+        waypoints=waypoints,
+        human_table=htable,
+        obstacle_table=otable,
+    )
+
+
+_CACHE: OrderedDict[tuple, GridSite] = OrderedDict()
+
+
+def site_for(config: GridConfig) -> GridSite:
+    """:func:`build_site`, memoised on the fields that shape the site (tables are read-only and shared)."""
+    key = (config.width, config.height, config.layout, config.obstacle_on, config.waypoints)
+    site = _CACHE.get(key)
+    if site is None:
+        site = build_site(config)
+        for arr in (site.walls, site.cells, site.object_cells, site.fixed, site.waypoints):
+            arr.setflags(write=False)
+        site.human_table.setflags(write=False)
+        site.obstacle_table.setflags(write=False)
+        _CACHE[key] = site
+        while len(_CACHE) > 32:
+            _CACHE.popitem(last=False)
+    else:
+        _CACHE.move_to_end(key)
+    return site
