@@ -356,7 +356,7 @@ class PPOLag(PPO):
             if not episodes:
                 return
             self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
-        cost = self.metrics.peek((ENV_RUNNER_RESULTS, EPISODE_COST), default=None)
+        cost = self.metrics.peek((ENV_RUNNER_RESULTS, EPISODE_COST), default=float("nan"))  # None raises
         cost = None if cost is None else float(convert_to_numpy(cost))
         with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
             learner_results = self.learner_group.update(
