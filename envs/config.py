@@ -203,6 +203,8 @@ class CrowdConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise bad(f.name, "must be finite")
+        if not 0.0 <= self.density <= 1.0:
+            raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
         if self.num_humans < 0:
             raise bad("num_humans", "must be >= 0")
         if self.dt <= 0:
@@ -282,8 +284,6 @@ class CrowdConfig:
         if self.groups and self.layout != "circle":
             raise bad("groups", "is only defined for layout='circle'")
         if self.layout == "dense":
-            if not 0.0 <= self.density <= 1.0:
-                raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
             if self.num_humans != round(DENSE_AREA * self.density):
                 raise bad(
                     "num_humans", f"must equal round(64 * density) = {round(DENSE_AREA * self.density)}"
@@ -297,8 +297,6 @@ class CrowdConfig:
                 raise bad(
                     "density", f"is too high to place people: discs would cover {cover:.0%} of the region"
                 )
-        elif not 0.0 <= self.density <= 1.0:
-            raise bad("density", "must be in [0, 1] people/m^2")
         if self.layout == "circle" and self.num_humans > 0:
             # Spawn capacity on the circle: each human needs an arc of about 2 r_max + clearance.
             need = self.num_humans * (2 * self.human_radius_max + self.spawn_clearance)

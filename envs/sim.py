@@ -41,6 +41,7 @@ __all__ = [
     "clip_actions",
     "human_velocities",
     "make_state",
+    "refresh",
     "reset",
     "rollout_truth",
     "step",
@@ -387,6 +388,18 @@ def reset(
         res.truth = truth[:, :, :ITR_STEPS]
         res.future_min_distance = _itr_probe(state, truth)
     return res
+
+
+def refresh(state: CrowdState, uncertainty_rng: np.random.Generator) -> None:
+    """After editing a state by hand: clear the predictor/DtACI history of every env and sense again.
+
+    Also sets the potential Φ to the current goal distance. Used by tests and scripted scene set-ups.
+    """
+    if state.uncertainty is not None:
+        state.uncertainty.reset(uncertainty_rng)
+    d = state.robot_position - state.robot_goal
+    state.potential[:] = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+    _sense(state, uncertainty_rng, False)
 
 
 def step(
