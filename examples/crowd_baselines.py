@@ -123,10 +123,18 @@ def main(argv: list[str] | None = None) -> list[EvaluationResult]:
         f"Crowd baselines, {n_eps} episodes per row (ours: mean ± 95 % CI half-width; paper: 1250 episodes). "
         "SR/CR/TR/ITR in %, NT in s, PL and SD in m.\n\n"
     )
-    print(header + table)
+    extra_rows = [
+        {"env": r.env, "method": r.policy, "density": r.summary["density"], "unsafe": r.summary["unsafe"]}
+        for r in results
+    ]
+    extra = (
+        "\nCrowd density ρ̄ [p/m²] around the robot and IGP's unsafe-run rate [%] "
+        "(a collision, or a human within 1 m with a non-opening gap):\n\n" + metrics_table(extra_rows)
+    )
+    print(header + table + extra)
     args.out.mkdir(parents=True, exist_ok=True)
     stem = "baselines_faithful" if args.faithful else "baselines"
-    (args.out / f"{stem}.md").write_text(header + table)
+    (args.out / f"{stem}.md").write_text(header + table + extra)
     (args.out / f"{stem}.csv").write_text(metrics_table(csv_rows, fmt="csv"))
     print(f"wrote {args.out / stem}.md and .csv", file=sys.stderr)
     return results
