@@ -6,7 +6,8 @@ Our definition (``shared/spec/crowd.md`` §6.3; the seed paper's "Groups" OOD co
   group smaller than 4; if there is none, a 4 splits into 3 + 2. Members of a group occupy contiguous slots.
 * **Formation.** Members walk line-abreast, perpendicular to the heading ĥ = unit(G − c̄) (G the shared goal,
   c̄ the centroid); adjacent slots are r_a + r_b + spacing apart (spacing 0.1 m), centred on c̄: the signed
-  lateral offsets o_m.
+  lateral offsets o_m. Slots follow the members' current lateral order (our choice: a turning group does
+  not make its members cross over).
 * **Motion** (ORCA with group attraction). s_g = min(cap, min_m v_pref,m);
   u_m = s_g ĥ + k_f (c̄ + o_m ĥ⊥ − p_m), clipped to 1.3 s_g, with k_f = 1 s⁻¹; v_max = 1.3 s_g. Intra-group
   pairs use ORCA safety space 0.02 m (``orca_step(group=...)``).
@@ -65,17 +66,24 @@ def group_speed(v_pref: np.ndarray, cap: float | None) -> float:
 
 @njit(cache=True)
 def formation_velocities(
-    position, goal, offset, group, v_pref, cap, gain, out_pref, out_max_speed
+    position, goal, radius, group, v_pref, cap, gain, spacing, out_pref, out_max_speed
 ):  # pragma: no cover
     """Preferred velocities and v_max of every group member, in place.
 
+    Slots are assigned by the members' current lateral order along ĥ⊥ (so a group whose heading turns does
+    not make its members cross over), then spaced r_a + r_b + ``spacing`` apart and centred on c̄.
+
     Args:
         position: (B, A, 2) [m]. goal: (B, A, 2) [m] (members share their group goal).
-        offset: (B, A) [m] signed lateral slot o_m. group: (B, A) int64 ids, -1 = not in a group (skipped).
+        radius: (B, A) [m]. group: (B, A) int64 ids of contiguous members, -1 = not in a group (skipped).
         v_pref: (B, A) [m/s]. cap: preferred-speed cap [m/s] (<= 0 means none). gain: k_f [1/s].
+        spacing: edge gap between adjacent slots [m].
         out_pref: (B, A, 2) [m/s] written for members. out_max_speed: (B, A) [m/s] written for members.
     """
     B, A = group.shape
+    lateral = np.empty(A)
+    order = np.empty(A, np.int64)
+    offset = np.empty(A)
     for b in range(B):
         i = 0
         while i < A:
@@ -110,10 +118,31 @@ def formation_velocities(
                 hy = 0.0
             px = -hy
             py = hx
+            # lateral order (insertion sort by the projection on ĥ⊥; ties by slot)
+            for q in range(n):
+                m = i + q
+                lat = (position[b, m, 0] - cx) * px + (position[b, m, 1] - cy) * py
+                k = q
+                while k > 0 and lateral[k - 1] > lat:
+                    lateral[k] = lateral[k - 1]
+                    order[k] = order[k - 1]
+                    k -= 1
+                lateral[k] = lat
+                order[k] = m
+            t = 0.0
+            mean = 0.0
+            for q in range(n):
+                if q > 0:
+                    t += radius[b, order[q - 1]] + radius[b, order[q]] + spacing
+                offset[q] = t
+                mean += t
+            mean /= n
             vmax = GROUP_SPEED_FACTOR * s
-            for m in range(i, j):
-                ux = s * hx + gain * (cx + offset[b, m] * px - position[b, m, 0])
-                uy = s * hy + gain * (cy + offset[b, m] * py - position[b, m, 1])
+            for q in range(n):
+                m = order[q]
+                o = offset[q] - mean
+                ux = s * hx + gain * (cx + o * px - position[b, m, 0])
+                uy = s * hy + gain * (cy + o * py - position[b, m, 1])
                 un = np.sqrt(ux * ux + uy * uy)
                 if un > vmax and un > 0.0:
                     ux *= vmax / un

@@ -192,7 +192,16 @@ def human_velocities(
         if config.groups:
             cap = -1.0 if config.human_pref_speed_cap is None else float(config.human_pref_speed_cap)
             formation_velocities(
-                position, goal, formation_offset, group, v_pref, cap, config.group_gain, pref, max_speed
+                position,
+                goal,
+                radius,
+                group,
+                v_pref,
+                cap,
+                config.group_gain,
+                config.group_spacing,
+                pref,
+                max_speed,
             )
         return _kernel("orca")(
             position,

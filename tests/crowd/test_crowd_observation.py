@@ -1,4 +1,4 @@
-"""Observation layout (spec §3): sorting, padding, masks, CV predictions, flat vs dict, docstring vs spaces."""
+"""Observation layout (spec §3): sorting, padding, masks, CV predictions, flat vs dict, docstring."""
 
 from __future__ import annotations
 

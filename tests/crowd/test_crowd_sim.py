@@ -1,4 +1,4 @@
-"""Core invariants: determinism, batched = single, speed caps, edge cases, bad input, auto-reset (spec §2, §8)."""
+"""Core invariants: determinism, batched = single, speed caps, edge cases, bad input, auto-reset."""
 
 from __future__ import annotations
 
