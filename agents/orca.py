@@ -285,7 +285,7 @@ def _obstacles_from_arg(obstacles) -> ObstacleSet:
 # --------------------------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _det(ax, ay, bx, by):
     return ax * by - ay * bx
 

@@ -54,7 +54,7 @@ HM_SPEED_FACTOR = 1.3
 """HM speed cap as a multiple of the preferred speed."""
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _unit_or_axis(dx, dy, i, j):
     """unit(dx, dy), or ±x by index order if the vector is zero (coincident agents)."""
     d = np.sqrt(dx * dx + dy * dy)
