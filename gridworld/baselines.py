@@ -26,15 +26,24 @@ def _cell(grid: np.ndarray, channel: int) -> tuple[int, int] | None:
 
 
 class ShortestPathRobot:
-    """Go to the nearest free cell next to the object along a shortest path, then connect."""
+    """Go to the nearest free cell next to the object along a shortest path, then connect.
+
+    If its last legal move did not happen (a collision: the human or obstacle wanted the same cell), it
+    takes its second-best move once, which breaks the deadlock with a deterministic (``p_h = 0``) human.
+    """
+
+    def __init__(self) -> None:
+        self._last: tuple[tuple[int, int], int] | None = None
 
     def reset(self, seed: int | None = None) -> None:
-        """Stateless; present for the planner protocol."""
+        """Forget the last move (call at every episode start)."""
+        self._last = None
 
     def act(self, observation: dict) -> int:
         grid = np.asarray(observation["observation"])
         mask = np.asarray(observation["action_mask"])
         if mask[4]:
+            self._last = None
             return 4
         legal = [a for a in range(4) if mask[a]]
         if not legal:
@@ -56,7 +65,12 @@ class ShortestPathRobot:
             near = sum(abs(x - ox) + abs(y - oy) <= 1 for ox, oy in others)
             return (int(field[y, x]), near, a)
 
-        return min(legal, key=score)
+        ranked = sorted(legal, key=score)
+        choice = ranked[0]
+        if self._last is not None and self._last == (robot, choice) and len(ranked) > 1:
+            choice = ranked[1]  # the same move from the same cell failed last step
+        self._last = (robot, choice)
+        return choice
 
 
 class RandomMaskedRobot:

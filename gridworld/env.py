@@ -99,6 +99,10 @@ AGENT_INDEX = {"robot_0": 0, "human_0": 1, "obstacle_0": 2}
 
 def to_action(agent: str, value: Any) -> int:
     """Validate one Discrete(5) action; ``ValueError`` naming the agent and the value."""
+    if type(value) is int or type(value) is np.int64:
+        if 0 <= value <= 4:
+            return int(value)
+        raise ValueError(f"action for {agent} must be in 0..4, got {value}")
     if isinstance(value, np.ndarray):
         if value.size != 1 or not np.issubdtype(value.dtype, np.integer):
             raise ValueError(f"action for {agent} must be an int in 0..4, got array {value!r}")

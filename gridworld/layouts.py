@@ -138,16 +138,17 @@ def build_site(config: GridConfig) -> GridSite:
     components = sorted(nx.connected_components(graph), key=len, reverse=True)
     if not components:
         raise ValueError("layout has no free cell")
-    anchor = next((c for c in components if any(cell in c for cell in fixed.values())), components[0])
+    anchor = components[0]
+    for name in ("object", "robot", "human"):
+        if name in fixed:
+            anchor = next(c for c in components if fixed[name] in c)
+            break
     n_items = 4 + (1 if obstacle_on else 0)
     if len(anchor) < n_items + 1:
         raise ValueError(
             f"grid too small: {len(anchor)} connected free cells for {n_items} items plus a free cell "
             f"next to the object (width={width}, height={height})"
         )
-    for name, cell in fixed.items():
-        if name != "object" and cell not in anchor and name in ("robot", "human"):
-            raise ValueError(f"layout: the {name} at {cell} is cut off from the rest of the site")
 
     taken = set(fixed.values())
     wp_cells = {tuple(map(int, w)) for w in waypoints} if obstacle_on else set()
@@ -180,8 +181,12 @@ def build_site(config: GridConfig) -> GridSite:
         ok.append(cell)
     if not ok:
         where = f" at {fixed['object']}" if "object" in fixed else ""
+        who = (
+            " and ".join(f"the {n} at {fixed[n]}" for n in ("robot", "human") if n in fixed)
+            or "robot and human"
+        )
         raise ValueError(
-            f"object{where} is unreachable: no placement with a free neighbour reachable by robot and human"
+            f"object{where} is unreachable: no placement with a free neighbour reachable by {who}"
             + (" that keeps every waypoint reachable" if obstacle_on else "")
         )
     cells = sorted(c for c in anchor if c not in fixed.values())

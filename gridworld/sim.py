@@ -10,8 +10,12 @@ Step (spec 3-5), all proposals from the state at the start of the step:
    action is an illegal *masked move* (robot stays).
 2. Human: not yet connected -> with probability ``p_h`` a uniform move in {left, right, up, down, stay},
    else the next hop down its BFS distance field to a free cell next to the object (A*, see
-   :mod:`crowdgrid.agents.astar_human`). A move into a wall / the object / an occupied cell is dropped.
-3. Obstacle: heads for its current waypoint (the next one once reached, cyclically), random with ``p_o``.
+   :mod:`crowdgrid.agents.astar_human`). If every shortest step is blocked by the robot or the obstacle
+   the path is re-planned around their current cells (BFS, to the object's still-free neighbours); if
+   there is no such path it waits. A move into a wall / the object / an occupied cell is dropped.
+3. Obstacle: heads for its current waypoint (the next one once reached, cyclically; ours: a waypoint held
+   by the human or robot next to it also counts as reached, so the two cannot wait on each other
+   forever), random with ``p_o``.
 4. Conflicts (ours): robot and a moving item with the same target, or a swap (the robot's masked move into
    the item's cell while the item moves into the robot's cell), is a *collision*: illegal action, cost
    1.0, neither moves. A target that is a cell occupied at the start of the step is dropped. Human and
@@ -19,10 +23,11 @@ Step (spec 3-5), all proposals from the state at the start of the step:
 5. Rewards: ``reward_step`` always, ``reward_illegal`` on a collision or masked move, ``reward_connect`` on
    the connect; ``reward_goal`` when the transported object reaches the goal.
 6. Connect task: terminated on connect. Transport task (ours): once robot and human are both connected,
-   the human walks a shortest path to the goal (BFS from the goal with object and robot cells blocked) and
-   the object and the robot follow as a chain (object into the human's previous cell, robot into the
-   object's); terminated when the object is on the goal. Truncated when ``t == max_steps`` and not
-   terminated.
+   the human walks a shortest path to the goal (BFS from the goal with the object and robot cells blocked,
+   re-planned every step; if the compound itself walls the goal in, the human first leads to any free
+   neighbour) and the object and the robot follow as a chain (object into the human's previous cell,
+   robot into the object's); terminated when the object is on the goal. Truncated when
+   ``t == max_steps`` and not terminated.
 
 Randomness: each env owns a SplitMix64 stream (``GridState.rng``) seeded by the adapter from its
 ``np.random.Generator``; reset placement and the human / obstacle random moves draw from it, so an env's
@@ -48,6 +53,7 @@ from crowdgrid.gridworld.state import (
     HUMAN_CONNECTED,
     HUMAN_DECISIONS,
     HUMAN_RANDOM,
+    HUMAN_REPLANNED,
     HX,
     HY,
     MASKED_MOVES,
@@ -180,7 +186,38 @@ def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, 
 
 
 @njit(cache=True)
-def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, params, actions, reward, cost):
+def _replan(walls, bx, by, rx, ry, ox, oy, out) -> None:
+    """Re-plan the human when its next step is blocked by the robot or the obstacle: BFS field ``out`` to
+    the object's neighbours with their current cells removed. The human follows it (a cached path, no
+    oscillation) until it is blocked again."""
+    passable = (walls == 0).astype(np.uint8)
+    passable[by, bx] = 0
+    passable[ry, rx] = 0
+    if ox >= 0:
+        passable[oy, ox] = 0
+    sources = np.empty((4, 2), dtype=np.int64)
+    for a in range(4):
+        sources[a, 0] = bx + DX[a]
+        sources[a, 1] = by + DY[a]
+    bfs_field(passable, sources, out)
+
+
+@njit(cache=True)
+def _transport_field(walls, ints, b, out) -> None:
+    """Transport phase: the human's BFS distance to the goal with the object and robot cells blocked
+    (recomputed every transport step, so the trailing chain is always routed around)."""
+    passable = (walls == 0).astype(np.uint8)
+    passable[ints[b, BY], ints[b, BX]] = 0
+    passable[ints[b, RY], ints[b, RX]] = 0
+    goal = np.empty((1, 2), dtype=np.int64)
+    goal[0, 0], goal[0, 1] = ints[b, GX], ints[b, GY]
+    bfs_field(passable, goal, out)
+
+
+@njit(cache=True)
+def _step_one(
+    b, ints, floats, rng, hfield, tfield, walls, waypoints, htable, otable, params, actions, reward, cost
+):
     r = params[R_STEP]
     c = 0.0
     ints[b, STEP_COLLISION] = 0
@@ -222,7 +259,19 @@ def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, pa
                 ints[b, HUMAN_RANDOM] += 1
                 d = _randint(rng, b, 5)
             else:
-                d = descend(htable[ints[b, OBJECT_CELL0]], hx, hy, rx, ry, ox, oy)
+                replanned = ints[b, HUMAN_REPLANNED] != 0
+                if replanned and hfield[b, hy, hx] >= 32767:
+                    _replan(walls, bx, by, rx, ry, ox, oy, hfield[b])  # the blockers may have moved
+                if replanned:
+                    d = descend(hfield[b], hx, hy, rx, ry, ox, oy)
+                else:
+                    d = descend(htable[ints[b, OBJECT_CELL0]], hx, hy, rx, ry, ox, oy)
+                if d < 4:
+                    tx, ty = hx + DX[d], hy + DY[d]
+                    if (tx == rx and ty == ry) or (tx == ox and ty == oy):
+                        _replan(walls, bx, by, rx, ry, ox, oy, hfield[b])
+                        ints[b, HUMAN_REPLANNED] = 1
+                        d = descend(hfield[b], hx, hy, rx, ry, ox, oy)
         if d < 4:
             tx, ty = hx + DX[d], hy + DY[d]
             if not _free(walls, tx, ty) or (tx == bx and ty == by) or (tx == ox and ty == oy):
@@ -235,7 +284,16 @@ def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, pa
                 h_tx, h_ty = tx, ty
     elif phase == 1:
         field = tfield[b]
-        if field[hy, hx] == 0:
+        _transport_field(walls, ints, b, field)
+        if field[hy, hx] >= 32767:
+            d = 4  # the goal is walled in by the compound itself (e.g. under the robot): lead anywhere free
+            for k in range(4):
+                tx, ty = hx + DX[k], hy + DY[k]
+                taken = (tx == bx and ty == by) or (tx == rx and ty == ry) or (tx == ox and ty == oy)
+                if _free(walls, tx, ty) and not taken:
+                    d = k
+                    break
+        elif field[hy, hx] == 0:
             d = 4
             for k in range(4):
                 tx, ty = hx + DX[k], hy + DY[k]
@@ -260,6 +318,11 @@ def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, pa
             d = actions[b, 2]
         else:
             wp = patrol_target(ox, oy, ints[b, WAYPOINT], waypoints)
+            wx, wy = waypoints[wp, 0], waypoints[wp, 1]
+            if abs(wx - ox) + abs(wy - oy) == 1 and ((wx == hx and wy == hy) or (wx == rx and wy == ry)):
+                wp = (wp + 1) % waypoints.shape[
+                    0
+                ]  # ours: a waypoint taken by a walker next to it counts as reached
             ints[b, WAYPOINT] = wp
             ints[b, OBSTACLE_DECISIONS] += 1
             if _rand(rng, b) < params[P_O]:
@@ -332,12 +395,6 @@ def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, pa
         r += params[R_GOAL]
     if params[TRANSPORT] > 0 and phase == 0 and ints[b, ROBOT_CONNECTED] and ints[b, HUMAN_CONNECTED]:
         ints[b, PHASE] = 1
-        passable = (walls == 0).astype(np.uint8)
-        passable[ints[b, BY], ints[b, BX]] = 0
-        passable[ints[b, RY], ints[b, RX]] = 0
-        goal = np.empty((1, 2), dtype=np.int64)
-        goal[0, 0], goal[0, 1] = ints[b, GX], ints[b, GY]
-        bfs_field(passable, goal, tfield[b])
 
     ints[b, T] += 1
     if not ints[b, TERMINATED] and ints[b, T] >= params[MAX_STEPS]:
@@ -349,8 +406,8 @@ def _step_one(b, ints, floats, rng, tfield, walls, waypoints, htable, otable, pa
 
 @njit(cache=True)
 def step_batch(
-    ints, floats, rng, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params, actions,
-    reward, cost, autoreset,
+    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
+    actions, reward, cost, autoreset,
 ):  # fmt: skip
     """Advance every env one step. Finished envs are reset instead when ``autoreset`` (reward 0, cost 0),
     else left untouched."""
@@ -362,7 +419,20 @@ def step_batch(
                 _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, params)
             continue
         _step_one(
-            b, ints, floats, rng, tfield, walls, waypoints, htable, otable, params, actions, reward, cost
+            b,
+            ints,
+            floats,
+            rng,
+            hfield,
+            tfield,
+            walls,
+            waypoints,
+            htable,
+            otable,
+            params,
+            actions,
+            reward,
+            cost,
         )
 
 
@@ -400,13 +470,13 @@ def observe(ints, base, out, flags) -> None:
 
 @njit(cache=True)
 def step_observe(
-    ints, floats, rng, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params, actions,
-    reward, cost, autoreset, base, obs, masks, flags,
+    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
+    actions, reward, cost, autoreset, base, obs, masks, flags,
 ):  # fmt: skip
     """:func:`step_batch`, then the observations and masks of every env (one dispatch per step)."""
     step_batch(
-        ints, floats, rng, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
-        actions, reward, cost, autoreset,
+        ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable,
+        params, actions, reward, cost, autoreset,
     )  # fmt: skip
     observe(ints, base, obs, flags)
     write_masks(ints, walls, masks)
@@ -416,7 +486,7 @@ class GridCore:
     """B construction sites with their output buffers (pure numpy; the adapters' only dependency).
 
     Buffers are overwritten by every call: ``obs`` (B, H, W, L) float32, ``masks`` (B, 3, 5) int8 (robot,
-    human, obstacle), ``reward`` (B,) float32, ``cost`` (B,) float32. ``actions`` (B, 3) int64 is the input
+    human, obstacle), ``reward`` (B,) float64, ``cost`` (B,) float32. ``actions`` (B, 3) int64 is the input
     buffer (robot, human, obstacle; the last two are read only when exposed).
     """
 
@@ -446,9 +516,11 @@ class GridCore:
         self.base = base
         self.obs = np.zeros((num_envs, H, W, len(self.channels)), dtype=np.float32)
         self.masks = np.zeros((num_envs, 3, 5), dtype=np.int8)
-        self.reward = np.zeros(num_envs, dtype=np.float32)
+        self.reward = np.zeros(num_envs, dtype=np.float64)
         self.cost = np.zeros(num_envs, dtype=np.float32)
         self.actions = np.full((num_envs, 3), 4, dtype=np.int64)
+        self._cache: dict[tuple, tuple] = {}  # argument tuples of the kernels (buffers are reused in place)
+        self._cache_for: GridState | None = None
 
     def seed(self, index: int, generator: np.random.Generator) -> None:
         """Seed env ``index``'s stream from ``generator`` (one draw)."""
@@ -466,23 +538,33 @@ class GridCore:
         observe(s.ints, self.base, self.obs, self.flags)
         write_masks(s.ints, site.walls, self.masks)
 
+    def _args(self, autoreset: bool, observe_too: bool) -> tuple:
+        s, site = self.state, self.site
+        args = (
+            s.ints, s.floats, s.rng, s.human_field, s.transport_field, site.walls, site.cells,
+            site.object_cells, site.fixed, site.waypoints, site.human_table, site.obstacle_table, self.params,
+            self.actions, self.reward, self.cost, autoreset,
+        )  # fmt: skip
+        if observe_too:
+            args += (self.base, self.obs, self.masks, self.flags)
+        return args
+
+    def _cached(self, autoreset: bool, observe_too: bool) -> tuple:
+        if self._cache_for is not self.state:  # the state object was replaced (e.g. a restored copy)
+            self._cache = {}
+            self._cache_for = self.state
+        args = self._cache.get((autoreset, observe_too))
+        if args is None or args[0] is not self.state.ints:
+            args = self._cache[(autoreset, observe_too)] = self._args(autoreset, observe_too)
+        return args
+
     def step(self, autoreset: bool = False) -> None:
         """Step with ``self.actions``; refresh ``obs``, ``masks``, ``reward``, ``cost``."""
-        s, site = self.state, self.site
-        step_observe(
-            s.ints, s.floats, s.rng, s.transport_field, site.walls, site.cells, site.object_cells, site.fixed,
-            site.waypoints, site.human_table, site.obstacle_table, self.params, self.actions, self.reward,
-            self.cost, autoreset, self.base, self.obs, self.masks, self.flags,
-        )  # fmt: skip
+        step_observe(*self._cached(autoreset, True))
 
     def step_core(self, autoreset: bool = True) -> None:
         """Step the rules only (no observation / mask refresh): what the core benchmark times."""
-        s, site = self.state, self.site
-        step_batch(
-            s.ints, s.floats, s.rng, s.transport_field, site.walls, site.cells, site.object_cells, site.fixed,
-            site.waypoints, site.human_table, site.obstacle_table, self.params, self.actions, self.reward,
-            self.cost, autoreset,
-        )  # fmt: skip
+        step_batch(*self._cached(autoreset, False))
 
     def episode_metrics(self, index: int) -> dict[str, float | int | bool]:
         """Per-episode record of env ``index`` (valid at any time; final at the episode end)."""

@@ -36,7 +36,8 @@ OBJECT_CELL0 = 24  # y * W + x of the object at reset (row of the obstacle table
 STEP_COLLISION = 25  # 1 if the robot collided this step
 STEP_MASKED = 26  # 1 if the robot's action this step was masked
 STEP_CONNECT = 27  # 1 if the robot connected this step
-NUM_INTS = 28
+HUMAN_REPLANNED = 28  # 1 once the human follows its re-planned field (GridState.human_field)
+NUM_INTS = 29
 RETURN = 0  # episode return (float column)
 NUM_FLOATS = 1
 
@@ -48,7 +49,7 @@ COL = {
         TRUNCATED=TRUNCATED, SUCCESS=SUCCESS, COLLISIONS=COLLISIONS, MASKED_MOVES=MASKED_MOVES,
         HUMAN_DECISIONS=HUMAN_DECISIONS, HUMAN_RANDOM=HUMAN_RANDOM, OBSTACLE_DECISIONS=OBSTACLE_DECISIONS,
         OBSTACLE_RANDOM=OBSTACLE_RANDOM, OBJECT_CELL0=OBJECT_CELL0, STEP_COLLISION=STEP_COLLISION,
-        STEP_MASKED=STEP_MASKED, STEP_CONNECT=STEP_CONNECT,
+        STEP_MASKED=STEP_MASKED, STEP_CONNECT=STEP_CONNECT, HUMAN_REPLANNED=HUMAN_REPLANNED,
     ).items()
 }  # fmt: skip
 
@@ -82,6 +83,7 @@ class GridState:
     ints: np.ndarray  # (B, NUM_INTS) int32 positions [cells], flags, counters, see the COL constants
     floats: np.ndarray  # (B, NUM_FLOATS) float64 episode return
     rng: np.ndarray  # (B,) uint64 SplitMix64 stream state of each env
+    human_field: np.ndarray  # (B, H, W) int16 human distance [steps] after a re-plan (blocked path)
     transport_field: np.ndarray  # (B, H, W) int16 human distance to the goal in the transport phase
 
     @classmethod
@@ -94,6 +96,7 @@ class GridState:
             ints=ints,
             floats=np.zeros((num_envs, NUM_FLOATS), dtype=np.float64),
             rng=np.zeros(num_envs, dtype=np.uint64),
+            human_field=np.full((num_envs, site.height, site.width), 32767, dtype=np.int16),
             transport_field=np.full(shape, 32767, dtype=np.int16),
         )
 
@@ -150,5 +153,6 @@ class GridState:
             ints=self.ints[index : index + 1].copy(),
             floats=self.floats[index : index + 1].copy(),
             rng=self.rng[index : index + 1].copy(),
+            human_field=self.human_field[index : index + 1].copy(),
             transport_field=self.transport_field[min(index, self.transport_field.shape[0] - 1)][None].copy(),
         )
