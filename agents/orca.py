@@ -867,6 +867,13 @@ def _orca_env(
         fail, rx, ry = _lp2(dx, dy, px, py, n_lines, vmax, optx, opty, False)
         if fail < n_lines:
             rx, ry = _lp3(dx, dy, px, py, n_lines, n_obst_lines, fail, vmax, rx, ry, qdx, qdy, qpx, qpy)
+        # Rounding in LP1 (lines with far-away points, e.g. LP3's projected lines) can land a few 1e-8 m/s
+        # outside the speed disc; clamp so that ‖v‖ ≤ v_max holds exactly (RVO2 has that error, unclamped).
+        speed_sq = rx * rx + ry * ry
+        if speed_sq > vmax * vmax:
+            scale = vmax / np.sqrt(speed_sq)
+            rx *= scale
+            ry *= scale
         out[b, i, 0] = rx
         out[b, i, 1] = ry
 
