@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
@@ -30,12 +31,15 @@ __all__ = ["change_goals", "reset_env", "respawn"]
 _MAX_TRIES = 2000
 
 
-def _clear(point: np.ndarray, others: np.ndarray, min_dist: np.ndarray) -> bool:
+@njit(cache=True)
+def _clear(point: np.ndarray, others: np.ndarray, min_dist: np.ndarray) -> bool:  # pragma: no cover
     """True if ``point`` (2,) is at least ``min_dist`` (n,) from every row of ``others`` (n, 2)."""
-    if others.shape[0] == 0:
-        return True
-    d2 = np.sum((others - point) ** 2, axis=1)
-    return bool(np.all(d2 >= min_dist * min_dist))
+    for i in range(others.shape[0]):
+        dx = others[i, 0] - point[0]
+        dy = others[i, 1] - point[1]
+        if dx * dx + dy * dy < min_dist[i] * min_dist[i]:
+            return False
+    return True
 
 
 def _draw_attributes(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
@@ -59,11 +63,11 @@ def _others(state: CrowdState, b: int, exclude: np.ndarray, placed: np.ndarray) 
 
 def _circle_point(cfg: CrowdConfig, rng: np.random.Generator) -> np.ndarray:
     theta = rng.uniform(0.0, 2.0 * math.pi)
-    if cfg.faithful:
-        noise = rng.uniform(0.0, 2.0, 2)
-    else:
-        noise = rng.uniform(-1.0, 1.0, 2)
-    return cfg.circle_radius * np.array([math.cos(theta), math.sin(theta)]) + noise
+    lo = 0.0 if cfg.faithful else -1.0
+    noise = rng.uniform(lo, lo + 2.0, 2)
+    return np.array(
+        [cfg.circle_radius * math.cos(theta) + noise[0], cfg.circle_radius * math.sin(theta) + noise[1]]
+    )
 
 
 def _spawn_circle(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
@@ -290,7 +294,8 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
 def _goal_change_point(cfg: CrowdConfig, v_pref: float, rng: np.random.Generator) -> np.ndarray:
     theta = rng.uniform(0.0, 2.0 * math.pi)
     xi = rng.uniform(-cfg.goal_change_noise, cfg.goal_change_noise, 2)
-    return cfg.circle_radius * np.array([math.cos(theta), math.sin(theta)]) + v_pref * xi
+    R = cfg.circle_radius
+    return np.array([R * math.cos(theta) + v_pref * xi[0], R * math.sin(theta) + v_pref * xi[1]])
 
 
 def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:

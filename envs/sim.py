@@ -25,9 +25,11 @@ uncertainty pipeline (one object for the batch) draws from ``uncertainty_rng`` (
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from crowdgrid.agents.groups import formation_velocities
 from crowdgrid.envs import scenarios
@@ -95,6 +97,52 @@ def _kernel(name: str):
     return fn
 
 
+_ORCA_FAST: dict[int, tuple[CrowdConfig, object]] = {}
+
+
+def _orca_call(config: CrowdConfig):
+    """ORCA with input validation skipped (the env's arrays are finite and well-typed by construction).
+
+    Uses ``orca_step_kernel`` with cached parameters when the agents module provides it, else ``orca_step``.
+    """
+    entry = _ORCA_FAST.get(id(config))
+    if entry is not None and entry[0] is config:
+        return entry[1]
+    try:
+        from crowdgrid.agents.orca import orca_params, orca_step_kernel, prepare_obstacles
+    except ImportError:
+        orca = _kernel("orca")
+
+        def fn(*args):
+            return orca(
+                *args,
+                time_horizon=config.time_horizon,
+                time_horizon_obst=config.time_horizon_obst,
+                dt=config.dt,
+                safety_space=config.safety_space,
+                group_safety_space=config.group_safety_space,
+                collaboration=config.collaboration,
+            )
+
+    else:
+        params = orca_params(
+            config.time_horizon, config.time_horizon_obst, config.dt, config.safety_space,
+            config.group_safety_space, config.collaboration,
+        )  # fmt: skip
+        geometry, links, tree = prepare_obstacles(None).arrays()
+
+        def fn(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
+               yields, group):  # fmt: skip
+            out = np.empty_like(position)
+            return orca_step_kernel(
+                position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
+                yields, group, params, geometry, links, tree, out,
+            )  # fmt: skip
+
+    _ORCA_FAST[id(config)] = (config, fn)
+    return fn
+
+
 def _uncertainty_pipeline(config: CrowdConfig, num_envs: int):
     """The uncertainty engineer's pipeline, or None while ``crowdgrid.envs.uncertainty`` is unavailable."""
     try:
@@ -112,6 +160,16 @@ def _uncertainty_pipeline(config: CrowdConfig, num_envs: int):
         aci_loss=config.aci_loss,
         mode=config.aci_mode,
     )
+
+
+def _intrusion_kernel():
+    """The cost module's Numba kernel behind ``intrusion_cost`` (its wrapper's checks cost more than the
+    kernel at B = 1); None if unavailable, then the public function is used."""
+    try:
+        from crowdgrid.envs.cost import _intrusion
+    except ImportError:  # pragma: no cover
+        return None
+    return _intrusion
 
 
 def _intrusion_cost():
@@ -142,6 +200,15 @@ def clip_actions(actions: np.ndarray, v_pref: np.ndarray, name: str = "robot_0")
         a = a.reshape(1, 2)
     if a.shape != (B, 2):
         raise ValueError(f"action of {name} must have shape {(2,) if B == 1 else (B, 2)}, got {a.shape}")
+    if B == 1:
+        x, y = float(a[0, 0]), float(a[0, 1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"action of {name} must be finite, got {a.tolist()}")
+        speed1 = math.sqrt(x * x + y * y)
+        if speed1 > v_pref[0]:
+            f = float(v_pref[0]) / speed1
+            return np.array([[x * f, y * f]])
+        return a
     if not np.isfinite(a).all():
         raise ValueError(f"action of {name} must be finite, got {a.tolist()}")
     speed = np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2)
@@ -152,17 +219,89 @@ def clip_actions(actions: np.ndarray, v_pref: np.ndarray, name: str = "robot_0")
     return a
 
 
-def _preferred_velocity(config: CrowdConfig, position, goal, v_pref, rushing, out_pref):
-    """ORCA preferred velocities u_i = unit(g − p)·min(‖g − p‖, cap or v_pref); rushers: min(‖g − p‖, 2)."""
-    diff = goal - position
-    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-    cap = config.human_pref_speed_cap
-    speed = np.minimum(dist, v_pref if cap is None else cap)
-    if config.num_rushing:
-        speed = np.where(rushing, np.minimum(dist, config.rushing_speed), speed)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(dist > 0.0, speed / np.where(dist > 0.0, dist, 1.0), 0.0)
-    np.multiply(diff, scale[..., None], out=out_pref)
+@njit(cache=True)
+def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pragma: no cover
+    """ORCA preferred velocities u_i = unit(g − p)·min(‖g − p‖, cap or v_pref); rushers: min(‖g − p‖, 2).
+
+    ``cap`` <= 0 means no cap (each v_pref).
+    """
+    B, A = v_pref.shape
+    for b in range(B):
+        for i in range(A):
+            dx = goal[b, i, 0] - position[b, i, 0]
+            dy = goal[b, i, 1] - position[b, i, 1]
+            d = math.sqrt(dx * dx + dy * dy)
+            if rushing[b, i]:
+                speed = min(d, rush_speed)
+            elif cap > 0.0:
+                speed = min(d, cap)
+            else:
+                speed = min(d, v_pref[b, i])
+            if d > 0.0:
+                out[b, i, 0] = dx * (speed / d)
+                out[b, i, 1] = dy * (speed / d)
+            else:
+                out[b, i, 0] = 0.0
+                out[b, i, 1] = 0.0
+
+
+@njit(cache=True)
+def _advance(position, velocity, new_velocity, goal, radius, step_count, potential, path_length, dt,
+             max_steps, danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
+             discomfort, reward, event, terminated, truncated, d_min, arrived):  # fmt: skip
+    """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
+
+    ``arrived[b]``: some human of env b is within its radius of its goal (respawn candidate).
+    """
+    B, A = radius.shape
+    N = A - 1
+    for b in range(B):
+        rx0 = position[b, N, 0]
+        ry0 = position[b, N, 1]
+        for a in range(A):
+            velocity[b, a, 0] = new_velocity[b, a, 0]
+            velocity[b, a, 1] = new_velocity[b, a, 1]
+            position[b, a, 0] += new_velocity[b, a, 0] * dt
+            position[b, a, 1] += new_velocity[b, a, 1] * dt
+        step_count[b] += 1
+        rx = position[b, N, 0]
+        ry = position[b, N, 1]
+        path_length[b] += math.sqrt((rx - rx0) ** 2 + (ry - ry0) ** 2)
+        dmin = np.inf
+        arr = False
+        for h in range(N):
+            e = (
+                math.sqrt((position[b, h, 0] - rx) ** 2 + (position[b, h, 1] - ry) ** 2)
+                - radius[b, h]
+                - radius[b, N]
+            )
+            if e < dmin:
+                dmin = e
+            gx = goal[b, h, 0] - position[b, h, 0]
+            gy = goal[b, h, 1] - position[b, h, 1]
+            if gx * gx + gy * gy < radius[b, h] * radius[b, h]:
+                arr = True
+        arrived[b] = arr
+        d_min[b] = dmin
+        gd = math.sqrt((rx - goal[b, N, 0]) ** 2 + (ry - goal[b, N, 1]) ** 2)
+        collision = dmin < 0.0
+        success = gd < radius[b, N] and not collision
+        danger = dmin < danger_distance and not collision and not success
+        terminated[b] = collision or success
+        truncated[b] = step_count[b] >= max_steps and not terminated[b]
+        if collision:
+            reward[b] = collision_penalty
+            event[b] = 4
+        elif success:
+            reward[b] = success_reward
+            event[b] = 3
+        elif danger:
+            reward[b] = (dmin - danger_distance) * discomfort * dt if crowdnavpp else 0.0
+            event[b] = 2 if truncated[b] else 1
+        else:
+            reward[b] = potential_factor * (potential[b] - gd)
+            potential[b] = gd
+            event[b] = 2 if truncated[b] else 0
 
 
 def human_velocities(
@@ -188,7 +327,9 @@ def human_velocities(
     """
     if config.human_model == "orca":
         pref = np.empty_like(position)
-        _preferred_velocity(config, position, goal, v_pref, rushing, pref)
+        cap = config.human_pref_speed_cap
+        _pref_velocity(position, goal, v_pref, rushing, -1.0 if cap is None else float(cap),
+                       float(config.rushing_speed), pref)  # fmt: skip
         if config.groups:
             cap = -1.0 if config.human_pref_speed_cap is None else float(config.human_pref_speed_cap)
             formation_velocities(
@@ -203,25 +344,10 @@ def human_velocities(
                 pref,
                 max_speed,
             )
-        return _kernel("orca")(
-            position,
-            velocity,
-            radius,
-            pref,
-            max_speed,
-            neighbor_dist,
-            max_neighbors,
-            compute,
-            perceived,
-            ~rushing,
-            group,
-            time_horizon=config.time_horizon,
-            time_horizon_obst=config.time_horizon_obst,
-            dt=config.dt,
-            safety_space=config.safety_space,
-            group_safety_space=config.group_safety_space,
-            collaboration=config.collaboration,
-        )
+        return _orca_call(config)(
+            position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
+            ~rushing, group,
+        )  # fmt: skip
     return _kernel("sf")(
         position, velocity, radius, goal, v_pref, compute, perceived, dt=config.dt, model=config.human_model
     )
@@ -269,11 +395,22 @@ def _edge_distance(state: CrowdState) -> np.ndarray:
     return d - state.radius[:, :-1] - state.radius[:, -1:]
 
 
+@njit(cache=True)
+def _visibility(position, radius, sensor_range, out):  # pragma: no cover
+    """out[b, h] = ‖p_h − p_r‖ − r_h − r_r ≤ sensor_range (edge to edge)."""
+    B, A = radius.shape
+    N = A - 1
+    for b in range(B):
+        for h in range(N):
+            dx = position[b, h, 0] - position[b, N, 0]
+            dy = position[b, h, 1] - position[b, N, 1]
+            out[b, h] = math.sqrt(dx * dx + dy * dy) - radius[b, h] - radius[b, N] <= sensor_range
+
+
 def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: bool) -> np.ndarray | None:
     """Step 7: visibility, predictions + conformal radii. Returns the ground-truth rollout if computed."""
     cfg = state.config
-    edge = _edge_distance(state)
-    np.less_equal(edge, cfg.sensor_range, out=state.visible)
+    _visibility(state.position, state.radius, float(cfg.sensor_range), state.visible)
     truth = rollout_truth(state, max(cfg.predict_steps, ITR_STEPS)) if need_truth else None
     pipe = state.uncertainty
     K = cfg.obs_steps
@@ -295,11 +432,24 @@ def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: 
 def _cost(state: CrowdState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cfg = state.config
     B = state.num_envs
+    kc = min(cfg.cost_predicted_steps, cfg.obs_steps)
+    kernel = _intrusion_kernel()
+    if kernel is not None:  # same computation as intrusion_cost(), without the argument checks
+        current = np.empty(B)
+        predicted = np.empty(B)
+        kernel(
+            state.robot_position, state.robot_radius, state.human_position, state.human_radius, state.visible,
+            state.predictions[:, :, :kc], state.conformal_radius[:, :, :kc], state.prediction_valid,
+            float(cfg.cost_comfort), current, predicted,
+        )  # fmt: skip
+        scale = cfg.cost_factor * cfg.dt
+        current *= scale
+        predicted *= scale
+        return np.maximum(current, predicted), current, predicted
     fn = _intrusion_cost()
     if fn is None:  # pragma: no cover
         z = np.zeros(B)
         return z, z.copy(), z.copy()
-    kc = min(cfg.cost_predicted_steps, cfg.obs_steps)
     return fn(
         state.robot_position,
         state.robot_radius,
@@ -461,43 +611,31 @@ def step(
         vp = state.v_pref[:, :k]
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
-    # 3. integrate
-    old_robot = state.robot_position.copy()
-    state.velocity[...] = new_velocity
-    state.position += new_velocity * cfg.dt
-    state.step_count += 1
-    moved = state.robot_position - old_robot
-    state.path_length += np.sqrt(moved[:, 0] ** 2 + moved[:, 1] ** 2)
-    # 4. tests
-    edge = _edge_distance(state)
-    d_min = edge.min(axis=1, initial=np.inf)
-    collision = d_min < 0.0
-    to_goal = state.robot_position - state.robot_goal
-    goal_dist = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
-    success = (goal_dist < state.robot_radius) & ~collision
-    danger = (d_min < cfg.danger_distance) & ~collision & ~success
-    terminated = collision | success
-    truncated = (state.step_count >= cfg.max_steps) & ~terminated
-    # 5. reward
-    progress = ~(collision | success | danger)
-    reward = np.where(progress, cfg.potential_factor * (state.potential - goal_dist), 0.0)
-    reward = np.where(collision, cfg.collision_penalty, reward)
-    reward = np.where(success, cfg.success_reward, reward)
-    if cfg.reward == "crowdnavpp":
-        reward = np.where(danger, (d_min - cfg.danger_distance) * cfg.discomfort_factor * cfg.dt, reward)
-    state.potential = np.where(progress, goal_dist, state.potential)
-    event = np.full(B, EVENT_NONE, np.int8)
-    event[danger] = EVENT_DANGER
-    event[truncated] = EVENT_TIMEOUT
-    event[success] = EVENT_SUCCESS
-    event[collision] = EVENT_COLLISION
+    # 3.-5. integrate, tests, reward (one Numba pass)
+    reward = np.empty(B)
+    event = np.empty(B, np.int8)
+    terminated = np.empty(B, bool)
+    truncated = np.empty(B, bool)
+    d_min = np.empty(B)
+    arrived = np.empty(B, bool)
+    _advance(
+        state.position, state.velocity, new_velocity, state.goal, state.radius, state.step_count,
+        state.potential, state.path_length, cfg.dt, cfg.max_steps, cfg.danger_distance, cfg.potential_factor,
+        cfg.collision_penalty, cfg.success_reward, cfg.reward == "crowdnavpp", cfg.discomfort_factor,
+        reward, event, terminated, truncated, d_min, arrived,
+    )  # fmt: skip
     # 6. goal changes, then respawns (skipped for envs being reset)
     period = cfg.goal_change_period
     respawned = np.zeros((B, N), bool)
-    for b in np.flatnonzero(stepping):
+    # respawn candidates: per-human arrival (circle/square/dense), group centroids (groups: every env)
+    candidates = stepping if cfg.groups else stepping & arrived
+    goal_step = bool(period) and bool(np.any(stepping & (state.step_count % period == 0)))
+    for b in np.flatnonzero(stepping if goal_step else candidates):
         if period and state.step_count[b] % period == 0:
             scenarios.change_goals(state, int(b), rngs[b])
-        respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+            candidates[b] = True
+        if candidates[b]:
+            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
     if state.uncertainty is not None and respawned.any():
         state.uncertainty.respawn(respawned)
     # auto-reset envs (their step above is discarded)
@@ -514,14 +652,18 @@ def step(
         reward = reward + _crowdnavpp_prediction_penalty(state)
     done = terminated | truncated
     res = StepResult(
-        reward=np.where(stepping, reward, 0.0),
+        reward=np.where(stepping, reward, 0.0) if resetting.any() else reward,
         terminated=terminated & stepping,
         truncated=truncated & stepping,
-        event=np.where(stepping, event, EVENT_NONE).astype(np.int8),
+        event=np.where(stepping, event, EVENT_NONE).astype(np.int8) if resetting.any() else event,
         cost=cost,
         cost_current=cost_current,
         cost_predicted=cost_predicted,
-        min_distance=np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf)),
+        min_distance=(
+            np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf))
+            if resetting.any()
+            else d_min
+        ),
         respawned=respawned,
         was_reset=resetting,
     )
