@@ -113,7 +113,8 @@ def main() -> None:
     for name, value in rows:
         print(f"{name:60s} {value:14,.0f} {value / mg:11.1f} {value / mg_raw:12.1f}")
     print(
-        "(obstacle on, p_h = p_o = 0.3; targets: PettingZoo >= 50,000/s and >= 5x Minigrid; core >= 2,000,000/s)"
+        "(obstacle on, p_h = p_o = 0.3; targets: PettingZoo >= 50,000/s and >= 5x Minigrid; "
+        "core >= 2,000,000/s at B = 4096)"
     )
 
 

@@ -209,15 +209,15 @@ _CACHE: OrderedDict[tuple, GridSite] = OrderedDict()
 
 
 def site_for(config: GridConfig) -> GridSite:
-    """:func:`build_site`, memoised on the fields that shape the site (tables are read-only and shared)."""
+    """:func:`build_site`, memoised on the fields that shape the site.
+
+    The arrays stay writable so that every env (also unpickled or deep-copied ones) hands the Numba kernels
+    the same array types (one compiled signature); they are shared, so never modify them.
+    """
     key = (config.width, config.height, config.layout, config.obstacle_on, config.waypoints)
     site = _CACHE.get(key)
     if site is None:
-        site = build_site(config)
-        for arr in (site.walls, site.cells, site.object_cells, site.fixed, site.waypoints):
-            arr.setflags(write=False)
-        site.human_table.setflags(write=False)
-        site.obstacle_table.setflags(write=False)
+        site = build_site(config)  # shared by every env of this layout: treat its arrays as read-only
         _CACHE[key] = site
         while len(_CACHE) > 32:
             _CACHE.popitem(last=False)
