@@ -240,7 +240,13 @@ register_preset(
     Preset(
         name="grid",
         description="Masked MLP PPO on the construction site (no obstacle): >= 95 % success within 1 M steps",
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        model_config={"encoder": "mlp", "hidden": (128, 128), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=1024,
+        num_epochs=4,
+        lr=5e-4,
+        checkpoint_every=25,
     )
 )
 register_preset(
@@ -254,7 +260,12 @@ register_preset(
     Preset(
         name="grid-lag",
         description="PPO-Lagrangian on the obstacle site: cost = collisions, SGD λ",
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        model_config={"encoder": "mlp", "hidden": (128, 128), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=1024,
+        lr=5e-4,
+        checkpoint_every=25,
         lagrange={
             "cost_limit": 0.05,
             "lambda_init": 0.0,

@@ -286,13 +286,17 @@ def train(
     num_cpus: int | None = None,
     env_config: dict[str, Any] | None = None,
     stop_seconds: float | None = None,
-    progress: TextIO | None = sys.stdout,
+    progress: TextIO | bool | None = True,
     on_iteration: Callable[[dict[str, float]], None] | None = None,
 ) -> TrainResult:
     """Train to ``stop_timesteps`` env steps in total (or ``stop_seconds`` of wall time); see the module."""
     get_spec(env_id)
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    if progress is True:  # resolved now, not at import (tests and notebooks swap sys.stdout)
+        progress = sys.stdout
+    elif progress is False:
+        progress = None
     if resume is not None:
         resume = Path(resume)
         if not (resume / "rllib_checkpoint.json").exists():
