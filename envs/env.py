@@ -113,8 +113,9 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     step included; 0 in reset infos. ``infos["robot_0"]["event"]`` ∈ {success, collision, timeout, danger,
     none}; ``min_distance`` is the min edge distance [m]. At episode end ``infos["robot_0"]["episode"]`` holds
     outcome, steps, time, path_length, return and cost; with ``metrics=True`` every info also has ``truth``
-    ((N, 5, 2) ground-truth future human positions) and the episode end adds ``episode_record``
-    (:class:`crowdgrid.envs.metrics.EpisodeRecord`).
+    ((N, 5, 2) ground-truth future human positions, rolled out with the human model) and
+    ``future_min_distance`` (min_{h,k} ‖p_r − p^GT_{h,k}‖ [m], the ITR probe), and the episode end adds
+    ``episode_record`` (:class:`crowdgrid.envs.metrics.EpisodeRecord`).
 
     ## Termination vs truncation
     terminated = collision ∨ success (collision wins); truncated = (n ≥ max_steps) ∧ ¬terminated, so
@@ -194,6 +195,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             self._recorder = EpisodeRecorder(self.config.dt, self.config.max_steps * self.config.dt)
             self._recorder.reset(self._state.robot_position[0], seed=seed)
             infos[ROBOT]["truth"] = res.truth[0].copy()
+            infos[ROBOT]["future_min_distance"] = float(res.future_min_distance[0])
         if self.render_mode is not None:
             self._trail_buffer().clear()
             self._trail_buffer().push(self.world_view())
@@ -241,6 +243,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         if self._recorder is not None:
             truth = res.truth[0]
             info["truth"] = truth.copy()
+            info["future_min_distance"] = float(res.future_min_distance[0])
             self._recorder.step(
                 s.robot_position[0], s.robot_velocity[0], s.human_position[0], s.human_velocity[0],
                 truth=truth, reward=reward, cost=info["cost"],
