@@ -42,6 +42,93 @@ def _clear(point: np.ndarray, others: np.ndarray, min_dist: np.ndarray) -> bool:
     return True
 
 
+@njit(cache=True)
+def _circle_respawn_env(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
+                        r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance, max_tries,
+                        mask):  # pragma: no cover  # fmt: skip
+    """Circle-crossing respawn of one env's arrived humans (Numba; same draws as the Python samplers).
+
+    Arrays are one env's: (A, 2) / (A,) with the robot in the last slot. ``mask`` (N,) marks respawns.
+    """
+    A = radius.shape[0]
+    N = A - 1
+    for h in range(N):
+        gx = goal[h, 0] - position[h, 0]
+        gy = goal[h, 1] - position[h, 1]
+        if gx * gx + gy * gy >= radius[h] * radius[h]:
+            continue
+        radius[h] = rng.uniform(r_lo, r_hi)
+        v_pref[h] = rng.uniform(v_lo, v_hi)
+        neighbor_dist[h] = rng.uniform(d_lo, d_hi)
+        if rushing[h]:
+            v_pref[h] = rush_speed
+        max_speed[h] = v_pref[h]
+        velocity[h, 0] = 0.0
+        velocity[h, 1] = 0.0
+        sx = 0.0
+        sy = 0.0
+        for _ in range(max_tries):
+            theta = rng.uniform(0.0, 2.0 * math.pi)
+            nx = rng.uniform(noise_lo, noise_lo + 2.0)
+            ny = rng.uniform(noise_lo, noise_lo + 2.0)
+            sx = R * math.cos(theta) + nx
+            sy = R * math.sin(theta) + ny
+            ok = True
+            for j in range(A):
+                if j == h:
+                    continue
+                md = radius[h] + radius[j] + clearance
+                md2 = md * md
+                if (position[j, 0] - sx) ** 2 + (position[j, 1] - sy) ** 2 < md2:
+                    ok = False
+                    break
+                if (goal[j, 0] - sx) ** 2 + (goal[j, 1] - sy) ** 2 < md2:
+                    ok = False
+                    break
+            if ok:
+                break
+        position[h, 0] = sx
+        position[h, 1] = sy
+        goal[h, 0] = -sx
+        goal[h, 1] = -sy
+        mask[h] = True
+
+
+@njit(cache=True)
+def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R, clearance,
+                            max_tries):  # pragma: no cover  # fmt: skip
+    """Periodic circle-crossing goal change of one env's humans (Numba; same draws as the Python sampler)."""
+    A = radius.shape[0]
+    N = A - 1
+    for h in range(N):
+        if rng.random() >= prob:
+            continue
+        gx = 0.0
+        gy = 0.0
+        for _ in range(max_tries):
+            theta = rng.uniform(0.0, 2.0 * math.pi)
+            x0 = rng.uniform(-noise, noise)
+            x1 = rng.uniform(-noise, noise)
+            gx = R * math.cos(theta) + v_pref[h] * x0
+            gy = R * math.sin(theta) + v_pref[h] * x1
+            ok = True
+            for j in range(A):
+                if j == h:
+                    continue
+                md = radius[h] + radius[j] + clearance
+                md2 = md * md
+                if (position[j, 0] - gx) ** 2 + (position[j, 1] - gy) ** 2 < md2:
+                    ok = False
+                    break
+                if (goal[j, 0] - gx) ** 2 + (goal[j, 1] - gy) ** 2 < md2:
+                    ok = False
+                    break
+            if ok:
+                break
+        goal[h, 0] = gx
+        goal[h, 1] = gy
+
+
 def _draw_attributes(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
     """Radius, preferred speed, ORCA neighbour distance and v_max of human ``h`` (at creation/respawn)."""
     cfg = state.config
@@ -274,6 +361,13 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
                     break
             state.goal[b, members] = goal
         return
+    if cfg.layout == "circle":
+        _circle_goal_change_env(
+            rng, state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
+            float(cfg.goal_change_prob), float(cfg.goal_change_noise), float(cfg.circle_radius),
+            float(cfg.spawn_clearance), _MAX_TRIES,
+        )  # fmt: skip
+        return
     for h in range(N):
         if rng.random() >= cfg.goal_change_prob:
             continue
@@ -321,6 +415,16 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
             if np.linalg.norm(goal[members[0]] - centre) < cfg.group_respawn_dist:
                 _spawn_group(state, b, g, rng, placed)
                 mask[members] = True
+        return mask
+    if cfg.layout == "circle":
+        _circle_respawn_env(
+            rng, state.position[b], state.velocity[b], state.goal[b], state.radius[b], state.v_pref[b],
+            state.max_speed[b], state.neighbor_dist[b], state.rushing[b], float(cfg.human_radius_min),
+            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
+            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
+            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+            mask,
+        )  # fmt: skip
         return mask
     arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)
     for h in arrived:
