@@ -123,6 +123,11 @@ def _check_policy_arg(policy: str, env_id: str) -> None:
     names = GRID_BASELINES if get_spec(env_id).family == "gridworld" else CROWD_BASELINES
     if policy.lower().replace("_", "-") in names:
         return
+    if policy.startswith("pretrained:"):
+        from crowdgrid.policies.pretrained import resolve
+
+        resolve(policy)  # ValueError listing the shipped checkpoints
+        return
     path = Path(policy)
     if not path.exists():
         raise ValueError(f"checkpoint {policy!r} does not exist (and is not a baseline: {', '.join(names)})")

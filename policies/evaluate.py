@@ -176,6 +176,10 @@ def load_policy(checkpoint_or_baseline: str, env_id: str, **kw: Any) -> tuple[st
     names = GRID_BASELINES if family == "gridworld" else CROWD_BASELINES
     if checkpoint_or_baseline.lower().replace("_", "-") in names:
         return checkpoint_or_baseline, make_baseline(checkpoint_or_baseline, env_id)
+    if checkpoint_or_baseline.startswith("pretrained:"):  # crowdgrid.policies.pretrained
+        from crowdgrid.policies.pretrained import resolve
+
+        return checkpoint_or_baseline, ModulePolicy.from_checkpoint(resolve(checkpoint_or_baseline), **kw)
     if not Path(checkpoint_or_baseline).exists():
         raise ValueError(
             f"{checkpoint_or_baseline!r} is neither an existing checkpoint nor a baseline "

@@ -1,0 +1,57 @@
+"""Shipped robot-module checkpoints of the crowd presets, addressed as ``pretrained:<name>``.
+
+Each entry is a directory here holding one RLlib ``RLModule`` checkpoint (``class_and_ctor_args.pkl``,
+``module_state.pkl``, ``metadata.json``; tens of kB) plus ``info.json``: the preset, algorithm, seed, env
+steps trained, the env configuration the policy expects (e.g. the predictor) and the exact command that
+produced it. ``crowdgrid evaluate pretrained:ours-cv crowdgrid/CrowdNav-v0`` goes through
+:func:`resolve` (wired into :func:`crowdgrid.policies.evaluate.load_policy` and the CLI).
+
+Python::
+
+    from crowdgrid.policies.pretrained import available, load_pretrained
+    policy = load_pretrained("ours-cv")          # a crowdgrid.policies.evaluate.ModulePolicy (greedy)
+    action = policy.act(observation)             # observation: the crowd env's Dict obs (spec §3)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+__all__ = ["PREFIX", "available", "info", "is_pretrained", "load_pretrained", "resolve"]
+
+PREFIX = "pretrained:"
+_ROOT = Path(__file__).resolve().parent
+
+
+def available() -> list[str]:
+    """Names of the shipped checkpoints (directories here with a module checkpoint)."""
+    return sorted(p.name for p in _ROOT.iterdir() if p.is_dir() and (p / "module_state.pkl").exists())
+
+
+def is_pretrained(name: str) -> bool:
+    """Whether ``name`` uses the ``pretrained:`` prefix."""
+    return str(name).startswith(PREFIX)
+
+
+def resolve(name: str) -> Path:
+    """The checkpoint directory of ``pretrained:<name>`` (or bare ``<name>``); ``ValueError`` if unknown."""
+    key = name[len(PREFIX) :] if is_pretrained(name) else name
+    path = _ROOT / key
+    if not key or "/" in key or not (path / "module_state.pkl").exists():
+        raise ValueError(f"unknown pretrained policy {name!r}; available: {', '.join(available()) or 'none'}")
+    return path
+
+
+def info(name: str) -> dict[str, Any]:
+    """The checkpoint's ``info.json`` (preset, algo, seed, steps, env_config, command)."""
+    path = resolve(name) / "info.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def load_pretrained(name: str, **kwargs: Any) -> Any:
+    """A greedy :class:`crowdgrid.policies.evaluate.ModulePolicy` of ``pretrained:<name>``."""
+    from crowdgrid.policies.evaluate import ModulePolicy
+
+    return ModulePolicy.from_checkpoint(resolve(name), **kwargs)
