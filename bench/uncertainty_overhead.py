@@ -1,0 +1,113 @@
+"""Per-step overhead of prediction + conformal radii + cost on the batched crowd core.
+
+Measures ``crowdgrid.envs.sim.step`` (the full env step minus the PettingZoo/Gymnasium shells) side by side:
+
+* bare: ``predictor="none", uncertainty="none"`` (humans, robot, tests, reward, current-circle cost);
+* CV + DtACI + cost (the training default);
+* CV + ACI, truth + DtACI, learned + DtACI;
+
+at B = 1 and B = 256, plus the pipeline and cost calls alone. Prints the median of 5 warm runs of
+``--steps`` steps each, env-steps/s and the ratio to the bare step (target: ≤ 1.5× for CV + DtACI + cost).
+
+Usage: ``python bench/uncertainty_overhead.py [--steps 400] [--batch 1 256]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+from crowdgrid.envs import sim
+from crowdgrid.envs.config import CrowdConfig
+from crowdgrid.envs.cost import intrusion_cost
+from crowdgrid.envs.stats import format_table
+from crowdgrid.envs.uncertainty import UncertaintyPipeline
+
+VARIANTS = {
+    "bare (none/none)": {"predictor": "none", "uncertainty": "none"},
+    "cv + dtaci + cost": {"predictor": "cv", "uncertainty": "dtaci"},
+    "cv + aci + cost": {"predictor": "cv", "uncertainty": "aci"},
+    "truth + dtaci + cost": {"predictor": "truth", "uncertainty": "dtaci"},
+    "learned + dtaci + cost": {"predictor": "learned", "uncertainty": "dtaci"},
+}
+
+
+def _policy(state) -> np.ndarray:
+    d = state.robot_goal - state.robot_position
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+
+
+def time_sim(cfg: CrowdConfig, B: int, steps: int, repeats: int = 5) -> float:
+    """Median seconds per batched step."""
+    state = sim.make_state(cfg, B)
+    rngs = [np.random.default_rng(i) for i in range(B)]
+    sim.reset(state, rngs)
+    for _ in range(20):  # warm-up (Numba compile, caches)
+        sim.step(state, _policy(state), rngs, reset_envs=state.done.copy())
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step(state, _policy(state), rngs, reset_envs=state.done.copy())
+        runs.append((time.perf_counter() - t0) / steps)
+    return float(np.median(runs))
+
+
+def time_components(B: int, N: int, steps: int, repeats: int = 5) -> tuple[float, float]:
+    """Median seconds per call of ``UncertaintyPipeline.observe`` (CV + DtACI) and of ``intrusion_cost``."""
+    rng = np.random.default_rng(0)
+    pipe = UncertaintyPipeline(B, N)
+    pipe.reset(rng)
+    pos = rng.uniform(-6, 6, (B, N, 2))
+    vel = rng.normal(0, 0.2, (B, N, 2))
+    vis = rng.random((B, N)) < 0.7
+    args = (np.zeros((B, 2)), np.full(B, 0.3), pos, np.full((B, N), 0.4), vis)
+    for _ in range(10):
+        pipe.observe(pos, vis, rng)
+        intrusion_cost(*args, pipe.predictions[:, :, :2], pipe.radius[:, :, :2], pipe.prediction_valid)
+    obs_runs, cost_runs = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            pos += vel
+            pipe.observe(pos, vis, rng)
+        obs_runs.append((time.perf_counter() - t0) / steps)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            intrusion_cost(*args, pipe.predictions[:, :, :2], pipe.radius[:, :, :2], pipe.prediction_valid)
+        cost_runs.append((time.perf_counter() - t0) / steps)
+    return float(np.median(obs_runs)), float(np.median(cost_runs))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=400, help="steps per timed run (B=256 uses steps/8)")
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 256])
+    ap.add_argument("--skip-learned", action="store_true")
+    args = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    rows = []
+    for B in args.batch:
+        steps = max(20, args.steps // 8) if B > 16 else args.steps
+        bare = None
+        for name, kw in VARIANTS.items():
+            if args.skip_learned and kw["predictor"] == "learned":
+                continue
+            cfg = CrowdConfig.preset("default", **kw)
+            sec = time_sim(cfg, B, steps)
+            bare = sec if bare is None else bare
+            rows.append({"B": B, "variant": name, "us/step": f"{sec * 1e6:.1f}",
+                         "env-steps/s": f"{B / sec:,.0f}", "x bare": f"{sec / bare:.2f}"})  # fmt: skip
+        obs, cost = time_components(B, 20, steps)
+        rows.append({"B": B, "variant": "pipeline.observe (cv+dtaci) alone", "us/step": f"{obs * 1e6:.1f}",
+                     "env-steps/s": f"{B / obs:,.0f}", "x bare": f"{obs / bare:.2f}"})  # fmt: skip
+        rows.append({"B": B, "variant": "intrusion_cost alone", "us/step": f"{cost * 1e6:.1f}",
+                     "env-steps/s": f"{B / cost:,.0f}", "x bare": f"{cost / bare:.2f}"})  # fmt: skip
+    print(format_table(rows))
+
+
+if __name__ == "__main__":
+    main()
