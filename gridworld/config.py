@@ -74,6 +74,9 @@ class GridConfig:
     """Expose the obstacle as PettingZoo agent ``obstacle_0`` (actions 0-3 move, 4 = stay)."""
     connected_flags: bool = False
     """Append two constant observation channels: robot connected, human connected (ours)."""
+    flat_observation: bool = False
+    """Give ``observation`` flattened to ``(H * W * L,)`` (row-major over y, x, channel) instead of
+    ``(H, W, L)``, for MLP policies."""
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "max_steps"):
@@ -95,7 +98,14 @@ class GridConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        for name in ("obstacle", "strict_masks", "expose_human", "expose_obstacle", "connected_flags"):
+        for name in (
+            "obstacle",
+            "strict_masks",
+            "expose_human",
+            "expose_obstacle",
+            "connected_flags",
+            "flat_observation",
+        ):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.task not in TASKS:

@@ -35,7 +35,8 @@ goal and a walker at once):
 | 7 robot_connected | constant plane, only with ``connected_flags`` (ours) |
 | 8 human_connected | constant plane, only with ``connected_flags`` (ours) |
 
-``state()`` returns the same grid (global state, for centralised critics).
+``state()`` returns the same grid (global state, for centralised critics). With ``flat_observation``
+the grid is flattened to ``(H * W * L,)`` (row-major over y, x, channel).
 
 ## Action space
 ``Discrete(5)``: 0 left, 1 right, 2 up, 3 down, 4 connect. Python ints, numpy integers or 0-d / size-1
@@ -136,8 +137,7 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
             agents.append("obstacle_0")
         self.possible_agents = agents
         self.agents: list[str] = []
-        H, W, L = self._core.obs.shape[1:]
-        grid = spaces.Box(0.0, 1.0, (H, W, L), np.float32)
+        grid = spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32)
         self._obs_spaces = {
             a: spaces.Dict({"observation": grid, "action_mask": spaces.Box(0, 1, (5,), np.int8)})
             for a in agents
@@ -224,15 +224,15 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         core = self._core
-        grid = core.obs[0]
+        grid = core.obs[0].reshape(core.obs_shape)
         out = {}
         for agent in self.possible_agents:
             out[agent] = {"observation": grid.copy(), "action_mask": core.masks[0, AGENT_INDEX[agent]].copy()}
         return out
 
     def state(self) -> np.ndarray:
-        """Global state: the observation grid (H, W, L) float32."""
-        return self._core.obs[0].copy()
+        """Global state: the observation grid (H, W, L) float32 (flattened with ``flat_observation``)."""
+        return self._core.obs[0].reshape(self._core.obs_shape).copy()
 
     @property
     def grid_state(self):

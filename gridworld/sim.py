@@ -515,6 +515,10 @@ class GridCore:
         base[:, :, 0] = 1 - self.site.walls
         self.base = base
         self.obs = np.zeros((num_envs, H, W, len(self.channels)), dtype=np.float32)
+        self.obs_shape = (
+            (H * W * len(self.channels),) if config.flat_observation else (H, W, len(self.channels))
+        )
+        """Per-env observation shape the adapters expose."""
         self.masks = np.zeros((num_envs, 3, 5), dtype=np.int8)
         self.reward = np.zeros(num_envs, dtype=np.float64)
         self.cost = np.zeros(num_envs, dtype=np.float32)

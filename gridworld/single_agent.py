@@ -36,10 +36,9 @@ class ConstructionSiteEnv(gymnasium.Env):
             raise ValueError("expose_human / expose_obstacle need the PettingZoo env (construction_site_v0)")
         self.render_mode = self.config.render_mode
         self._core = GridCore(self.config, 1)
-        H, W, L = self._core.obs.shape[1:]
         self.observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(0.0, 1.0, (H, W, L), np.float32),
+                "observation": spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32),
                 "action_mask": spaces.Box(0, 1, (5,), np.int8),
             }
         )
@@ -91,7 +90,11 @@ class ConstructionSiteEnv(gymnasium.Env):
         return obs, float(core.reward[0]), terminated, truncated, info
 
     def _obs(self) -> dict[str, np.ndarray]:
-        return {"observation": self._core.obs[0].copy(), "action_mask": self._core.masks[0, 0].copy()}
+        core = self._core
+        return {
+            "observation": core.obs[0].reshape(core.obs_shape).copy(),
+            "action_mask": core.masks[0, 0].copy(),
+        }
 
     @property
     def grid_state(self):

@@ -56,10 +56,9 @@ class ConstructionSiteVectorEnv(VectorEnv):
         self.render_mode = self.config.render_mode
         self._core = GridCore(self.config, num_envs)
         self.num_envs = num_envs
-        H, W, L = self._core.obs.shape[1:]
         self.single_observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(0.0, 1.0, (H, W, L), np.float32),
+                "observation": spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32),
                 "action_mask": spaces.Box(0, 1, (5,), np.int8),
             }
         )
@@ -143,7 +142,11 @@ class ConstructionSiteVectorEnv(VectorEnv):
         return obs, core.reward.copy(), terminated, truncated, infos
 
     def _obs(self) -> dict[str, np.ndarray]:
-        return {"observation": self._core.obs.copy(), "action_mask": self._core.masks[:, 0].copy()}
+        core = self._core
+        return {
+            "observation": core.obs.reshape((self.num_envs, *core.obs_shape)).copy(),
+            "action_mask": core.masks[:, 0].copy(),
+        }
 
     @property
     def grid_state(self):

@@ -165,3 +165,22 @@ def test_pettingzoo_make_and_other_codebase_gymnasium_make():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_flat_observation_and_connected_flags():
+    env = construction_site_v0.parallel_env(flat_observation=True, connected_flags=True)
+    obs, _ = env.reset(seed=0)
+    assert obs["robot_0"]["observation"].shape == (10 * 10 * 9,)
+    assert env.observation_space("robot_0")["observation"].shape == (900,)
+    grid = construction_site_v0.parallel_env(connected_flags=True).reset(seed=0)[0]["robot_0"]["observation"]
+    np.testing.assert_array_equal(obs["robot_0"]["observation"], grid.reshape(-1))
+    venv = gymnasium.make_vec(
+        "crowdgrid/ConstructionSite-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        flat_observation=True,
+    )
+    vobs, _ = venv.reset(seed=0)
+    assert vobs["observation"].shape == (2, 700) and venv.observation_space.contains(vobs)
+    genv = gymnasium.make("crowdgrid/ConstructionSite-v0", flat_observation=True)
+    check_env(genv.unwrapped)
