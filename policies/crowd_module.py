@@ -30,8 +30,10 @@ They are smaller than the seed's (GRU 128 with 256-wide edge embeddings), for CP
 Observations arrive as a dict of float32 tensors with a leading ``[B, T]`` (RLlib adds the time axis for
 stateful modules, also at inference). The module is stateful per the RLlib guide §6: ``get_initial_state()``
 returns ``{"h": zeros(gru_hidden)}``, ``_forward`` reads ``Columns.STATE_IN`` and writes
-``Columns.STATE_OUT``; ``model_config["max_seq_len"]`` (default 30, the seed's rollout length) sets the
-training chunk length.
+``Columns.STATE_OUT``; ``model_config["max_seq_len"]`` sets the training chunk length; keep it ≥ the
+rollout fragment + 1 (default 31 for the seed's 30-step rollouts: RLlib appends a bootstrap row to every
+chunk, and a 31-row chunk with ``max_seq_len=30`` would be split into two padded sequences, doubling the
+learner's work).
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ CROWD_MODULE_DEFAULTS: dict[str, Any] = {
     "cost_hiddens": (64,),  # cost-critic MLP hidden layers
     "log_std_init": 0.0,  # initial log std of the Gaussian [log(m/s)]
     "learn_log_std": False,  # seed: std fixed at 1
-    "max_seq_len": 30,  # RLlib training chunk length (seed: 30-step rollouts)
+    "max_seq_len": 31,  # RLlib training chunk length: rollout fragment (seed: 30) + 1 bootstrap row
 }
 
 _ROBOT_FEATURES = 7 + 2 + 2  # robot node, goal offset, velocity
@@ -294,9 +296,19 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
         }
 
     def compute_values(self, batch: dict[str, Any], embeddings: Any = None) -> torch.Tensor:
+        """Reward-critic values [B, T]. Without ``embeddings`` (RLlib's GAE connector: value targets) the
+        trunk runs under ``no_grad``; the PPO loss passes the training forward's embeddings."""
         if embeddings is None:
-            embeddings, _ = self._trunk(batch)
+            with torch.no_grad():
+                embeddings, _ = self._trunk(batch)
+                return self.critic(embeddings).squeeze(-1)
         return self.critic(embeddings).squeeze(-1)
+
+    def cost_critic_parameters(self) -> list[nn.Parameter]:
+        """The cost critic's parameters (own Adam in :class:`crowdgrid.policies.ppo_lag.PPOLagLearner`)."""
+        if self._cfg["cost_critic"] == "shared":
+            return list(self.cost_head.parameters())
+        return [*self.cost_encoder.parameters(), *self.cost_head.parameters()]
 
     def compute_cost_values(self, batch: dict[str, Any], embeddings: Any = None) -> torch.Tensor:
         """Cost-critic values V_c, shaped like ``compute_values`` ([B, T])."""

@@ -1,0 +1,132 @@
+"""Training throughput of the crowd presets on this machine: sampling and learning measured separately.
+
+For each B (sub-envs of the batched ``CrowdNavVectorEnv``) this builds the preset's PPO-Lagrangian (or PPO)
+algorithm with ``crowdgrid.policies.train.build_config`` (0 remote runners, learner in the driver: RLlib guide
+§9), runs one warm-up iteration, then times ``--iters`` iterations of
+
+* sampling: ``env_runner.sample(num_timesteps=B x 30)`` (env step + module forward + connectors), and
+* learning: ``learner_group.update(...)`` on those episodes (cost GAE, ``num_epochs`` x minibatches),
+
+and prints env steps/s for each and for the whole iteration (``sample + learn``), the median over iterations.
+Peers measured side by side in the same process: the same preset through Gymnasium's ``SyncVectorEnv`` of
+single envs (``--peer-sync``, RLlib's default vectorisation) and, for reference, the seed's published
+training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a GPU; crowd spec §10).
+
+Usage::
+
+    python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+SEED_STEPS_PER_S = 488.0
+
+
+def measure(
+    preset_name: str, algo: str, num_envs: int, iters: int, vectorize: str, epochs: int | None
+) -> dict:
+    from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
+
+    from crowdgrid.policies.ppo_lag import EPISODE_COST
+    from crowdgrid.policies.presets import get_preset
+    from crowdgrid.policies.train import build_config
+
+    base = get_preset(preset_name)
+    frag = int(base.model_config.get("max_seq_len", 31)) - 1
+    batch = num_envs * frag
+    preset = base.replace(
+        num_envs_per_env_runner=num_envs,
+        train_batch_size=batch,
+        minibatch_size=min(base.minibatch_size, batch),
+        num_epochs=epochs or base.num_epochs,
+    )
+    config = build_config("crowdgrid/CrowdNav-v0", algo, preset, seed=0)
+    if vectorize != "vector_entry_point":
+        config = config.env_runners(gym_env_vectorize_mode=vectorize)
+    algorithm = config.build_algo()
+    runner = algorithm.env_runner
+    learners = algorithm.learner_group
+    samples, learns, totals = [], [], []
+    try:
+        for i in range(iters + 1):
+            t0 = time.perf_counter()
+            episodes = runner.sample(num_timesteps=batch)
+            t1 = time.perf_counter()
+            steps = sum(len(e) for e in episodes)
+            metrics = runner.get_metrics()
+            cost = metrics.get(EPISODE_COST) if isinstance(metrics, dict) else None
+            learners.update(
+                episodes=episodes,
+                timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: (i + 1) * batch, EPISODE_COST: None},
+                num_epochs=preset.num_epochs,
+                minibatch_size=preset.minibatch_size,
+            )
+            t2 = time.perf_counter()
+            del cost
+            if i == 0:
+                continue  # warm-up (compilation, allocator)
+            samples.append(steps / (t1 - t0))
+            learns.append(steps / (t2 - t1))
+            totals.append(steps / (t2 - t0))
+    finally:
+        algorithm.stop()
+    return {
+        "sample": statistics.median(samples),
+        "learn": statistics.median(learns),
+        "total": statistics.median(totals),
+        "batch": batch,
+        "epochs": preset.num_epochs,
+        "minibatch": preset.minibatch_size,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="ours")
+    parser.add_argument("--algo", default=None, help="default: the preset's (ours: ppo-lag)")
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[8, 64])
+    parser.add_argument("--iters", type=int, default=5)
+    parser.add_argument("--epochs", type=int, default=None, help="override the preset's num_epochs")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    parser.add_argument(
+        "--peer-sync", action="store_true", help="also run Gymnasium SyncVectorEnv (B=8 only)"
+    )
+    args = parser.parse_args()
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+
+    import torch
+
+    from crowdgrid.policies.crowd_presets import CROWD_ALGOS
+    from crowdgrid.policies.train import ensure_ray
+
+    torch.set_num_threads(args.threads)
+    ensure_ray(num_cpus=2)
+    algo = args.algo or CROWD_ALGOS.get(args.preset, "ppo-lag")
+    print(
+        f"preset {args.preset} ({algo}), CV + DtACI, torch threads {args.threads}, "
+        f"os.cpu_count={os.cpu_count()}"
+    )
+    print(
+        f"{'setting':34s} {'batch':>6s} {'ep':>3s} {'sample st/s':>12s} {'learn st/s':>11s} "
+        f"{'total st/s':>11s} {'vs seed':>8s}"
+    )
+    rows = [(f"batched VectorEnv B={b}", "vector_entry_point", b) for b in args.num_envs]
+    if args.peer_sync:
+        rows.append(("gymnasium SyncVectorEnv B=8 (peer)", "sync", 8))
+    for label, mode, b in rows:
+        r = measure(args.preset, algo, b, args.iters, mode, args.epochs)
+        print(
+            f"{label:34s} {r['batch']:6d} {r['epochs']:3d} {r['sample']:12,.0f} {r['learn']:11,.0f} "
+            f"{r['total']:11,.0f} {r['total'] / SEED_STEPS_PER_S:7.2f}x",
+            flush=True,
+        )
+    print(f"seed (GenSafeNav, published): ~{SEED_STEPS_PER_S:.0f} env steps/s total on 128 processes + GPU")
+
+
+if __name__ == "__main__":
+    main()

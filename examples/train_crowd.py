@@ -1,0 +1,127 @@
+"""Train crowd-navigation robots with the seed paper's presets, several side by side in one process.
+
+Each preset (``ours`` → PPO-Lagrangian, ``rl_no_aci`` / ``rl_aci`` → PPO; see
+:mod:`crowdgrid.policies.crowd_presets`) gets its own RLlib algorithm built by
+:func:`crowdgrid.policies.train.build_config`; the loop alternates one iteration of each, so all runs get the
+same share of a small machine and every one stops at the same step budget or wall-clock deadline. Per run it
+writes ``<output>/<preset>/metrics.csv`` (return, success, cost, λ, timings per iteration), the preset YAML,
+and the robot RLModule alone (``module/``, small: what ``crowdgrid evaluate`` and the ``pretrained:`` loader
+read) every ``--save-every`` iterations and at the end.
+
+The shipped checkpoints (``crowdgrid/policies/pretrained/``) came from::
+
+    python examples/train_crowd.py --presets ours rl_no_aci --seed 0 --stop-timesteps 2000000 \\
+        --deadline 09:45 --output runs/crowd
+
+For one run with the standard CLI instead (checkpoints, CSV, TensorBoard)::
+
+    crowdgrid train crowdgrid/CrowdNav-v0 --algo ppo-lag --preset ours --stop-timesteps 2000000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import os
+import time
+from pathlib import Path
+
+
+def _deadline(text: str | None) -> float | None:
+    """``HH:MM`` (UTC, today) → a ``time.time()`` stamp."""
+    if not text:
+        return None
+    now = dt.datetime.now(dt.timezone.utc)
+    hh, mm = (int(x) for x in text.split(":"))
+    when = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if when < now:
+        raise ValueError(f"deadline {text} UTC has passed")
+    return when.timestamp()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=["ours", "rl_no_aci"])
+    parser.add_argument("--env-id", default="crowdgrid/CrowdNav-v0")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--stop-timesteps", type=int, default=2_000_000, help="env steps per run")
+    parser.add_argument("--deadline", default=None, help="stop every run at HH:MM UTC")
+    parser.add_argument("--output", default="runs/crowd")
+    parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    args = parser.parse_args()
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+
+    import torch
+
+    from crowdgrid.policies.crowd_presets import CROWD_ALGOS
+    from crowdgrid.policies.presets import get_preset, save_preset
+    from crowdgrid.policies.train import (
+        METRIC_COLUMNS,
+        build_config,
+        ensure_ray,
+        flatten_result,
+        format_progress,
+    )
+
+    torch.set_num_threads(args.threads)
+    deadline = _deadline(args.deadline)
+    ensure_ray(num_cpus=2)
+    runs = {}
+    for name in args.presets:
+        preset = get_preset(name)
+        algo_name = CROWD_ALGOS.get(name, "ppo")
+        out = Path(args.output) / name
+        out.mkdir(parents=True, exist_ok=True)
+        save_preset(preset, out / "preset.yaml")
+        (out / "command.txt").write_text(
+            f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
+            f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}\n"
+            f"algo={algo_name} env={args.env_id}\n"
+        )
+        algorithm = build_config(args.env_id, algo_name, preset, seed=args.seed).build_algo()
+        fh = (out / "metrics.csv").open("w", newline="")
+        writer = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
+        writer.writeheader()
+        runs[name] = {"algo": algorithm, "out": out, "fh": fh, "writer": writer, "steps": 0.0, "it": 0}
+
+    def save(run: dict) -> None:
+        module = run["algo"].get_module()
+        tmp = run["out"] / "module.tmp"
+        module.save_to_path(str(tmp.resolve()))
+        final = run["out"] / "module"
+        if final.exists():
+            import shutil
+
+            shutil.rmtree(final)
+        tmp.rename(final)
+
+    t0 = time.time()
+    try:
+        while True:
+            active = [n for n, r in runs.items() if r["steps"] < args.stop_timesteps]
+            if not active or (deadline is not None and time.time() >= deadline):
+                break
+            for name in active:
+                run = runs[name]
+                row = flatten_result(run["algo"].train())
+                run["steps"], run["it"] = row["timesteps"], run["it"] + 1
+                run["writer"].writerow(row)
+                run["fh"].flush()
+                print(f"[{name:10s} {time.time() - t0:7.0f}s] {format_progress(row)}", flush=True)
+                if run["it"] % args.save_every == 0:
+                    save(run)
+    finally:
+        for run in runs.values():
+            save(run)
+            run["fh"].close()
+            run["algo"].stop()
+    print(
+        f"done after {time.time() - t0:.0f} s: "
+        + ", ".join(f"{n} {r['steps']:.0f} steps" for n, r in runs.items())
+    )
+
+
+if __name__ == "__main__":
+    main()

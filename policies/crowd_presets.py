@@ -1,0 +1,154 @@
+"""Crowd presets: the seed paper's variants (Yao et al., CoRL 2025, GenSafeNav, Tables I–II) on the crowd env.
+
+Registered into :data:`crowdgrid.policies.presets.PRESETS` on import (``get_preset`` imports this module
+lazily). All use :class:`crowdgrid.policies.crowd_module.CrowdAttentionGRUModule` and robot-only training
+through the batched ``CrowdNavVectorEnv`` (RLlib guide §13):
+
+=================== ========= ===================== ====================== ======================
+preset              predictor policy sees radii     algorithm              paper row
+=================== ========= ===================== ====================== ======================
+``rl_no_aci``       CV        no (predictions only) ``--algo ppo``         RL w/o ACI
+``rl_aci``          CV        yes (DtACI radii)     ``--algo ppo``         RL w/ ACI
+``ours``            CV        yes                   ``--algo ppo-lag``,    Ours w/ CV
+                                                    cost limit 0.4
+``*-learned``       learned   as above              as above               (Ours w/ GST analogue)
+=================== ========= ===================== ====================== ======================
+
+The algorithm is chosen on the command line (``crowdgrid train crowdgrid/CrowdNav-v0 --algo ppo-lag
+--preset ours``); :data:`CROWD_ALGOS` records which one each preset is meant for. Every preset keeps the
+env's DtACI on (``uncertainty="dtaci"``) so that the logged intrusion cost is the same quantity for all
+variants; ``rl_no_aci`` just does not feed the radii to the policy.
+
+**Scaling the seed's PPO settings to two (shared) CPU cores** (seed, companion spec §4.2: 128 envs × 30
+steps, 5 epochs, 32 minibatches, clip 0.08, lr 3e-5, γ 0.99, GAE λ 0.95, entropy 0, value coefficient 0.5,
+grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
+
+* B = 64 sub-envs × 30-step fragments = 1,920 env steps per iteration (half the seed's 3,840;
+  ``max_seq_len`` 31 = fragment + RLlib's bootstrap row, so each fragment is one training sequence);
+* 3 epochs × 2 minibatches of 960 steps (32 sequences): 6 SGD steps per 1,920 steps against the seed's 80,
+  i.e. ~13× fewer gradient steps per sample (on two cores the learner, not the env, is the bottleneck) —
+  hence lr 3e-4 (10 × the seed's) and clip 0.1 (seed 0.08);
+* a smaller module than the class defaults for the same reason (embeddings 32, GRU 64, heads 64: 54,404
+  parameters with radii, 9,409 of them the cost critic);
+* entropy 0, value coefficient 0.5, grad norm 0.5, γ 0.99, GAE λ 0.95 as in the seed; RLlib's value-error
+  clip is lifted (``vf_clip_param`` 1e4: returns reach ~30 and RLlib clips the *squared* error);
+* the Gaussian log-std is learned (initial std 1) instead of fixed at 1 — with 10× fewer steps than the seed
+  the policy has to sharpen sooner; set ``model_config["learn_log_std"]=False`` for the seed's choice;
+* PPO-Lagrangian: the seed's d = 0.4 per episode, λ₀ = 0.1, Adam on λ with lr 1.6e-3, J_c over the last
+  32 episodes, cost critic with its own Adam at half the policy lr;
+* default budget 2·10⁶ env steps (the seed's is 2·10⁷).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from crowdgrid.policies.presets import Preset, register_preset
+
+__all__ = ["CROWD_ALGOS", "CROWD_MODULE", "CROWD_PRESET_NAMES", "crowd_preset", "smoke_preset"]
+
+CROWD_MODULE = "crowdgrid.policies.crowd_module:CrowdAttentionGRUModule"
+
+NUM_ENVS = 64
+FRAGMENT = 30
+SMALL_MODULE: dict[str, Any] = {
+    "embed_dim": 32,
+    "num_heads": 2,
+    "human_hiddens": [32],
+    "robot_hiddens": [32],
+    "gru_hidden": 64,
+    "head_hiddens": [64],
+    "cost_embed_dim": 32,
+    "cost_hiddens": [32],
+}
+"""Module sizes of the crowd presets (smaller than the class defaults; see the module docstring)."""
+SEED_LAGRANGE: dict[str, Any] = {
+    "cost_limit": 0.4,
+    "lambda_init": 0.1,
+    "lagrange_lr": 1.6e-3,
+    "lambda_optimizer": "adam",
+    "cost_window": 32,
+    "cvf_coeff": 0.5,
+}
+
+_VARIANTS = {
+    # name: (uses radii, algorithm, description)
+    "rl_no_aci": (False, "ppo", "RL w/o ACI: predictions but no conformal radii in the policy input, PPO"),
+    "rl_aci": (True, "ppo", "RL w/ ACI: predictions + DtACI radii in the policy input, PPO"),
+    "ours": (
+        True,
+        "ppo-lag",
+        "Ours: predictions + DtACI radii, PPO-Lagrangian on the intrusion cost (d = 0.4)",
+    ),
+}
+
+CROWD_ALGOS: dict[str, str] = {}
+"""Preset name → the ``--algo`` it is meant for (``ppo`` or ``ppo-lag``)."""
+
+
+def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
+    """The :class:`Preset` of ``variant`` (``rl_no_aci``, ``rl_aci``, ``ours``) with ``predictor``."""
+    if variant not in _VARIANTS:
+        raise ValueError(f"variant must be one of {sorted(_VARIANTS)}, got {variant!r}")
+    if predictor not in ("cv", "learned"):
+        raise ValueError(f"predictor must be 'cv' or 'learned', got {predictor!r}")
+    radii, algo, text = _VARIANTS[variant]
+    name = variant if predictor == "cv" else f"{variant}-learned"
+    return Preset(
+        name=name,
+        description=f"{text}; {predictor.upper() if predictor == 'cv' else 'learned'} predictor "
+        f"(train with --algo {algo})",
+        family="crowd",
+        env_config={"predictor": predictor, "uncertainty": "dtaci", "obs_mode": "dict"},
+        module=CROWD_MODULE,
+        model_config={"use_radii": radii, "max_seq_len": FRAGMENT + 1, "learn_log_std": True, **SMALL_MODULE},
+        num_env_runners=0,
+        num_envs_per_env_runner=NUM_ENVS,
+        train_batch_size=NUM_ENVS * FRAGMENT,
+        minibatch_size=NUM_ENVS * FRAGMENT // 2,
+        num_epochs=3,
+        lr=3e-4,
+        gamma=0.99,
+        lambda_=0.95,
+        clip_param=0.1,
+        entropy_coeff=0.0,
+        vf_loss_coeff=0.5,
+        vf_clip_param=1e4,
+        grad_clip=0.5,
+        lagrange=dict(SEED_LAGRANGE) if algo == "ppo-lag" else {},
+        stop_timesteps=2_000_000,
+        checkpoint_every=100,
+    )
+
+
+def smoke_preset(variant: str = "ours", num_envs: int = 2, fragment: int = 16) -> Preset:
+    """A tiny copy of a crowd preset for smoke tests (small module, ``num_envs × fragment`` steps/iter)."""
+    base = crowd_preset(variant)
+    return base.replace(
+        name=f"{base.name}-smoke",
+        model_config={
+            **base.model_config,
+            "max_seq_len": fragment + 1,
+            "embed_dim": 16,
+            "human_hiddens": [16],
+            "robot_hiddens": [16],
+            "gru_hidden": 16,
+            "head_hiddens": [16],
+            "cost_embed_dim": 8,
+            "cost_hiddens": [8],
+        },
+        num_envs_per_env_runner=num_envs,
+        train_batch_size=num_envs * fragment,
+        minibatch_size=num_envs * fragment,
+        num_epochs=1,
+        stop_timesteps=2 * num_envs * fragment,
+        checkpoint_every=0,
+    )
+
+
+CROWD_PRESET_NAMES: list[str] = []
+for _variant, (_radii, _algo, _text) in _VARIANTS.items():
+    for _pred in ("cv", "learned"):
+        _p = register_preset(crowd_preset(_variant, _pred), overwrite=True)
+        CROWD_ALGOS[_p.name] = _algo
+        CROWD_PRESET_NAMES.append(_p.name)
