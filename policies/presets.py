@@ -84,6 +84,9 @@ class Preset:
     """Episodes of the separate greedy evaluation runner every ``evaluation_interval`` iterations (0: off)."""
     evaluation_interval: int = 10
     """Iterations between evaluations when ``evaluation_episodes > 0``."""
+    torch_threads: int = 1
+    """torch intra-op threads of the training process. 1 is 3x faster than torch's default on a loaded
+    2-core machine (tiny MLP ops, thread hand-offs dominate); raise it on a large idle machine."""
 
     def __post_init__(self) -> None:
         for name in ("env_config", "model_config", "lagrange"):  # tuples -> lists: exact YAML round-trip
@@ -102,6 +105,8 @@ class Preset:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {value!r}")
+        if not isinstance(self.torch_threads, int) or self.torch_threads < 1:
+            raise ValueError(f"torch_threads must be an int >= 1, got {self.torch_threads!r}")
         if self.evaluation_interval < 1:
             raise ValueError(f"evaluation_interval must be >= 1, got {self.evaluation_interval!r}")
         if self.minibatch_size > self.train_batch_size:
@@ -240,10 +245,10 @@ register_preset(
     Preset(
         name="grid",
         description="Masked MLP PPO on the construction site (no obstacle): >= 95 % success within 1 M steps",
-        model_config={"encoder": "mlp", "hidden": (128, 128), "activation": "tanh"},
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
         num_envs_per_env_runner=32,
         train_batch_size=4096,
-        minibatch_size=1024,
+        minibatch_size=512,
         num_epochs=4,
         lr=5e-4,
         checkpoint_every=25,

@@ -332,19 +332,22 @@ def train(
 
     register_rllib()
     config = build_config(env_id, algo, preset_obj, seed, env_config)
+    import torch
+
+    torch.set_num_threads(preset_obj.torch_threads)
     algorithm = config.build_algo()
     if resume is not None:
         algorithm.restore_from_path(str(Path(resume).resolve()))
 
     csv_path = out / "metrics.csv"
-    new_file = not csv_path.exists()
+    new_file = resume is None or not csv_path.exists()  # a fresh run starts a fresh CSV
     tb = _TensorBoard(out / "tb")
     rows: list[dict[str, float]] = []
     ckpt_dir = out / "checkpoints"
     t0 = time.perf_counter()
     timesteps = _lifetime_steps(algorithm)
     try:
-        with csv_path.open("a", newline="") as fh:
+        with csv_path.open("w" if new_file else "a", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
             if new_file:
                 writer.writeheader()
