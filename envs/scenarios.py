@@ -129,6 +129,54 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
         goal[h, 1] = gy
 
 
+@njit(cache=True)
+def _circle_spawn_all(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
+                      r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance,
+                      max_tries):  # pragma: no cover  # fmt: skip
+    """Reset-time circle crossing of one env: humans 0..N-1 placed in order after the robot (Numba port of
+    ``_draw_attributes`` + ``_spawn_circle``, same draws). Returns False if some start never fit."""
+    A = radius.shape[0]
+    N = A - 1
+    all_ok = True
+    for h in range(N):
+        radius[h] = rng.uniform(r_lo, r_hi)
+        v_pref[h] = rng.uniform(v_lo, v_hi)
+        neighbor_dist[h] = rng.uniform(d_lo, d_hi)
+        if rushing[h]:
+            v_pref[h] = rush_speed
+        max_speed[h] = v_pref[h]
+        velocity[h, 0] = 0.0
+        velocity[h, 1] = 0.0
+        sx = 0.0
+        sy = 0.0
+        ok = False
+        for _ in range(max_tries):
+            theta = rng.uniform(0.0, 2.0 * math.pi)
+            nx = rng.uniform(noise_lo, noise_lo + 2.0)
+            ny = rng.uniform(noise_lo, noise_lo + 2.0)
+            sx = R * math.cos(theta) + nx
+            sy = R * math.sin(theta) + ny
+            ok = True
+            for j in range(h + 1):
+                jj = N if j == h else j  # the robot, then the humans placed before h
+                md = radius[h] + radius[jj] + clearance
+                md2 = md * md
+                if (position[jj, 0] - sx) ** 2 + (position[jj, 1] - sy) ** 2 < md2:
+                    ok = False
+                    break
+                if (goal[jj, 0] - sx) ** 2 + (goal[jj, 1] - sy) ** 2 < md2:
+                    ok = False
+                    break
+            if ok:
+                break
+        all_ok = all_ok and ok
+        position[h, 0] = sx
+        position[h, 1] = sy
+        goal[h, 0] = -sx
+        goal[h, 1] = -sy
+    return all_ok
+
+
 def _draw_attributes(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
     """Radius, preferred speed, ORCA neighbour distance and v_max of human ``h`` (at creation/respawn)."""
     cfg = state.config
@@ -318,6 +366,17 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             if not _spawn_group(state, b, g, rng, placed):
                 raise ValueError("CrowdConfig.num_humans is too large to place the groups on the circle")
             placed[_group_members(state, b, g)] = True
+        return
+    if cfg.layout == "circle":
+        ok = _circle_spawn_all(
+            rng, state.position[b], state.velocity[b], state.goal[b], state.radius[b], state.v_pref[b],
+            state.max_speed[b], state.neighbor_dist[b], state.rushing[b], float(cfg.human_radius_min),
+            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
+            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
+            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+        )  # fmt: skip
+        if not ok:
+            raise ValueError(f"CrowdConfig.num_humans is too high to place people ({N} humans); lower it")
         return
     for h in range(N):
         _draw_attributes(state, b, h, rng)

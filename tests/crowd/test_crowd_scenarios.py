@@ -154,3 +154,23 @@ def test_goal_changes_every_5_seconds():
         if n in (20, 40):
             assert 3 <= changed.sum() <= 17  # each human w.p. 0.5
         goals.append(state.human_goal[0].copy())
+
+
+def test_numba_circle_reset_matches_the_python_reference():
+    state, *_ = make_core(1, seed=0, scenario="rushing")
+    a, b = copy.deepcopy(state), copy.deepcopy(state)
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    sc.reset_env(a, 0, r1)
+    # Python reference: robot first, then each human placed against the robot and the humans before it
+    b.position[0] = 0.0
+    b.goal[0] = 0.0
+    sc._reset_robot(b, 0, r2)
+    placed = np.zeros(21, bool)
+    placed[20] = True
+    for h in range(20):
+        sc._draw_attributes(b, 0, h, r2)
+        assert sc._spawn_circle(b, 0, h, r2, placed)
+        placed[h] = True
+    for f in ("position", "goal", "radius", "v_pref", "neighbor_dist", "max_speed", "velocity"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert r1.random() == r2.random()

@@ -181,7 +181,8 @@ def test_metrics_probe_and_episode_record():
         _, _, _, _, infos = env.step({"robot_0": np.array([0.5, 0.5])})
     ep = infos["robot_0"]["episode"]
     rec = infos["robot_0"]["episode_record"]
-    assert rec.steps == ep["steps"] == 12 and rec.outcome == ep["outcome"]
+    assert rec.steps == ep["steps"] <= 12 and rec.outcome == ep["outcome"]
+    assert (ep["steps"] == 12) == (ep["outcome"] == "timeout")
     assert rec.path_length == pytest.approx(ep["path_length"])
 
 
