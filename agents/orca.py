@@ -742,6 +742,7 @@ def _orca_env(
     out,
     nb_idx,
     nb_d,
+    cand_j,
     obst_idx,
     obst_d,
     stack_node,
@@ -808,29 +809,29 @@ def _orca_env(
                 py,
             )
         n_obst_lines = n_lines
-        # Agent neighbours (RVO2 insertAgentNeighbor with the shrinking range).
+        # Agent neighbours: the ≤ M nearest candidates with d² < D², ascending (ties by index), which is what
+        # RVO2's insertAgentNeighbor with its shrinking range selects. Ranked by counting (branch-free, so
+        # fast for N ≈ 20) instead of insertion-sorted.
         m_max = max_neighbors[b, i]
         if yields[b, i] and m_max > 0:
             range_sq = neighbor_dist[b, i] * neighbor_dist[b, i]
-            count = 0
+            m = 0
             for j in range(n_agents):
-                if j == i or not perceived[b, j]:
-                    continue
                 ddx = x - position[b, j, 0]
                 ddy = y - position[b, j, 1]
                 d = ddx * ddx + ddy * ddy
-                if d < range_sq:
-                    if count < m_max:
-                        count += 1
-                    k = count - 1
-                    while k != 0 and d < nb_d[k - 1]:
-                        nb_d[k] = nb_d[k - 1]
-                        nb_idx[k] = nb_idx[k - 1]
-                        k -= 1
-                    nb_d[k] = d
-                    nb_idx[k] = j
-                    if count == m_max:
-                        range_sq = nb_d[count - 1]
+                if j != i and perceived[b, j] and d < range_sq:
+                    nb_d[m] = d
+                    cand_j[m] = j
+                    m += 1
+            for a in range(m):
+                da = nb_d[a]
+                rank = 0
+                for c in range(m):
+                    rank += (nb_d[c] < da) | ((nb_d[c] == da) & (c < a))
+                if rank < m_max:
+                    nb_idx[rank] = cand_j[a]
+            count = min(m, m_max)
             g_i = group[b, i]
             for k in range(count):
                 j = nb_idx[k]
@@ -959,6 +960,7 @@ def _solve_env(
         out,
         np.empty(n_agents + 1, np.int64),
         np.empty(n_agents + 1, np.float64),
+        np.empty(n_agents + 1, np.int64),
         np.empty(n_vert + 1, np.int64),
         np.empty(n_vert + 1, np.float64),
         np.empty(2 * n_nodes + 2, np.int64),
