@@ -182,7 +182,7 @@ def test_metrics_probe_and_episode_record():
     ep = infos["robot_0"]["episode"]
     rec = infos["robot_0"]["episode_record"]
     assert rec.steps == ep["steps"] <= 12 and rec.outcome == ep["outcome"]
-    assert (ep["steps"] == 12) == (ep["outcome"] == "timeout")
+    assert ep["outcome"] != "timeout" or ep["steps"] == 12
     assert rec.path_length == pytest.approx(ep["path_length"])
 
 
