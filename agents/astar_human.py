@@ -36,7 +36,9 @@ def bfs_field(passable: np.ndarray, sources: np.ndarray, out: np.ndarray) -> Non
         out: (H, W) int16, overwritten; unreachable cells get ``UNREACHABLE``.
     """
     H, W = passable.shape
-    out[:, :] = 32767
+    for y in range(H):
+        for x in range(W):
+            out[y, x] = 32767
     queue = np.empty(H * W, dtype=np.int64)
     head = 0
     tail = 0

@@ -108,6 +108,8 @@ class GridConfig:
         ):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.expose_obstacle and not self.obstacle_on:
+            raise ValueError("expose_obstacle=True needs the obstacle: set obstacle=True (or draw an 'O')")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:

@@ -16,7 +16,8 @@ marked (ours).
 to a free cell next to the object, random with probability ``p_h`` (uniform over left/right/up/down/stay,
 ours: stay included), and connects (stays) once adjacent; the obstacle patrols ``waypoints`` (default
 (8,2) -> (5,2) -> (7,4) -> (2,5) -> (3,8), looped), random with probability ``p_o``. Exposed agents share
-the robot's reward (ours); an exposed human also connects automatically when adjacent.
+the robot's reward (ours); an exposed human also connects automatically when adjacent, and in the
+transport phase the compound moves by the scripted MoveCompound rule whatever ``human_0`` chooses.
 
 ## Observation space
 ``Dict({"observation": Box(0, 1, (H, W, L), float32), "action_mask": Box(0, 1, (5,), int8)})``; the same
@@ -133,7 +134,7 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
         agents = ["robot_0"]
         if self.config.expose_human:
             agents.append("human_0")
-        if self.config.expose_obstacle and self.config.obstacle_on:
+        if self.config.expose_obstacle:
             agents.append("obstacle_0")
         self.possible_agents = agents
         self.agents: list[str] = []

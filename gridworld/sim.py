@@ -186,15 +186,25 @@ def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, 
 
 
 @njit(cache=True)
+def _passable(walls, out, x0, y0, x1, y1, x2, y2) -> None:
+    """``out`` = 1 on free cells, 0 on walls and on the (up to three, x < 0 = none) given cells."""
+    H, W = walls.shape
+    for y in range(H):
+        for x in range(W):
+            out[y, x] = 1 - walls[y, x]
+    out[y0, x0] = 0
+    out[y1, x1] = 0
+    if x2 >= 0:
+        out[y2, x2] = 0
+
+
+@njit(cache=True)
 def _replan(walls, bx, by, rx, ry, ox, oy, out) -> None:
     """Re-plan the human when its next step is blocked by the robot or the obstacle: BFS field ``out`` to
     the object's neighbours with their current cells removed. The human follows it (a cached path, no
     oscillation) until it is blocked again."""
-    passable = (walls == 0).astype(np.uint8)
-    passable[by, bx] = 0
-    passable[ry, rx] = 0
-    if ox >= 0:
-        passable[oy, ox] = 0
+    passable = np.empty(walls.shape, dtype=np.uint8)
+    _passable(walls, passable, bx, by, rx, ry, ox, oy)
     sources = np.empty((4, 2), dtype=np.int64)
     for a in range(4):
         sources[a, 0] = bx + DX[a]
@@ -206,11 +216,11 @@ def _replan(walls, bx, by, rx, ry, ox, oy, out) -> None:
 def _transport_field(walls, ints, b, out) -> None:
     """Transport phase: the human's BFS distance to the goal with the object and robot cells blocked
     (recomputed every transport step, so the trailing chain is always routed around)."""
-    passable = (walls == 0).astype(np.uint8)
-    passable[ints[b, BY], ints[b, BX]] = 0
-    passable[ints[b, RY], ints[b, RX]] = 0
+    passable = np.empty(walls.shape, dtype=np.uint8)
+    _passable(walls, passable, ints[b, BX], ints[b, BY], ints[b, RX], ints[b, RY], -1, -1)
     goal = np.empty((1, 2), dtype=np.int64)
-    goal[0, 0], goal[0, 1] = ints[b, GX], ints[b, GY]
+    goal[0, 0] = ints[b, GX]
+    goal[0, 1] = ints[b, GY]
     bfs_field(passable, goal, out)
 
 
@@ -445,27 +455,31 @@ def reset_batch(ints, floats, rng, walls, cells, object_cells, fixed, htable, pa
 
 
 @njit(cache=True)
+def _mark(out, b, x, y, channel) -> None:
+    if x >= 0:
+        out[b, y, x, 0] = 0.0
+        out[b, y, x, channel] = 1.0
+
+
+@njit(cache=True)
 def observe(ints, base, out, flags) -> None:
     """Write the one-hot observation (B, H, W, L) float32 into ``out`` (``base`` = static channels)."""
+    H, W, L = base.shape
     for b in range(ints.shape[0]):
-        out[b] = base
-        for item, ch in ((0, 6), (1, 5), (2, 2), (3, 3), (4, 4)):
-            if item == 0:
-                x, y = ints[b, GX], ints[b, GY]
-            elif item == 1:
-                x, y = ints[b, BX], ints[b, BY]
-            elif item == 2:
-                x, y = ints[b, RX], ints[b, RY]
-            elif item == 3:
-                x, y = ints[b, HX], ints[b, HY]
-            else:
-                x, y = ints[b, OX], ints[b, OY]
-            if x >= 0:
-                out[b, y, x, 0] = 0.0
-                out[b, y, x, ch] = 1.0
-        if flags:
-            out[b, :, :, 7] = ints[b, ROBOT_CONNECTED]
-            out[b, :, :, 8] = ints[b, HUMAN_CONNECTED]
+        rc = np.float32(ints[b, ROBOT_CONNECTED])
+        hc = np.float32(ints[b, HUMAN_CONNECTED])
+        for y in range(H):
+            for x in range(W):
+                for k in range(7):
+                    out[b, y, x, k] = base[y, x, k]
+                if flags:
+                    out[b, y, x, 7] = rc
+                    out[b, y, x, 8] = hc
+        _mark(out, b, ints[b, GX], ints[b, GY], 6)
+        _mark(out, b, ints[b, BX], ints[b, BY], 5)
+        _mark(out, b, ints[b, RX], ints[b, RY], 2)
+        _mark(out, b, ints[b, HX], ints[b, HY], 3)
+        _mark(out, b, ints[b, OX], ints[b, OY], 4)
 
 
 @njit(cache=True)

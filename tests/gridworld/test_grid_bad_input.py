@@ -67,6 +67,7 @@ def test_missing_robot_action_and_non_dict(env):
         (dict(width=3, height=3), "too small"),
         (dict(width=4, height=4, obstacle=True, waypoints=((1, 1),)), "too small"),
         (dict(max_steps=0), "max_steps"),
+        (dict(expose_obstacle=True), "expose_obstacle"),
         (dict(max_steps=2.5), "max_steps"),
         (dict(task="carry"), "task"),
         (dict(render_mode="pygame"), "render_mode"),

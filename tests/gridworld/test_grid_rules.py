@@ -81,6 +81,26 @@ def test_connected_robot_may_only_hold(make_env, sites):
     np.testing.assert_array_equal(obs["action_mask"], [0, 0, 0, 0, 1])
 
 
+BOXED_IN_SITE = """
+#####
+##R##
+#.H.#
+#...#
+#B.G#
+#####
+"""
+
+
+def test_all_masked_state_is_handled(make_env, cells):
+    env = make_env(BOXED_IN_SITE, expose_human=True)  # the human blocks the robot's only exit
+    obs, infos = env.reset(seed=0)
+    np.testing.assert_array_equal(obs["robot_0"]["action_mask"], [0, 0, 0, 0, 0])
+    for a in range(5):
+        _, reward, term, trunc, info = step(env, a, human=4)
+        assert reward == pytest.approx(-0.06, abs=1e-12) and info["masked_move"] and not term
+        assert cells(env)["robot"] == (2, 1)
+
+
 # --- conflicts --------------------------------------------------------------------------------------------
 
 
