@@ -2,17 +2,18 @@
 
 References:
     J. van den Berg, S. J. Guy, M. Lin, D. Manocha, "Reciprocal n-body collision avoidance", ISRR 2009
-    (Springer STAR 70, 2011): eq. (4) and Fig. 2 (the velocity obstacle VO^τ_{A|B} truncated by the cut-off
-    circle of centre p/τ and radius r/τ), eq. (5) (u, the smallest change of relative velocity onto the
-    boundary of VO), eq. (6) (the half-plane ORCA^τ_{A|B} = {v | (v − (v_A + ½u))·n ≥ 0}), eq. (7)
-    (ORCA^τ_A = D(0, v_max) ∩ ⋂_B ORCA^τ_{A|B}), eq. (8) (v_new = argmin ‖v − v_pref‖ over it, solved by
-    an incremental randomised 2-D linear program) and §5.2 (the 3-D linear program that minimises the largest
-    violation when eq. (7) is empty, dense crowds). Static obstacles: §6 of the same paper (VO^τ_{A|O}
-    of a line segment, no reciprocity).
+    (Springer STAR 70, 2011). Used by name (equation numbers differ between the preprint and the book
+    version): the truncated velocity obstacle VO^τ_{A|B} = {v | ∃t ∈ [0, τ]: t·v ∈ D(p_B − p_A, r_A + r_B)};
+    u, the smallest change of the relative velocity onto ∂VO^τ_{A|B}, with outward normal n; the half-plane
+    ORCA^τ_{A|B} = {v | (v − (v_A + ½u))·n ≥ 0} (½ → our collaboration coefficient c); ORCA^τ_A =
+    D(0, v_max) ∩ ⋂_B ORCA^τ_{A|B} and v_new = argmin_{v ∈ ORCA^τ_A} ‖v − v_pref‖ (the incremental 2-D LP);
+    the 3-D LP that minimises the largest violation when ORCA^τ_A is empty ("densely packed conditions");
+    static obstacles as VO^τ_{A|O} of line segments, without reciprocity.
     RVO2 Library 2.0 (https://gamma.cs.unc.edu/RVO2/), ``Agent::computeNewVelocity``, ``linearProgram1-3``,
     ``KdTree::buildObstacleTreeRecursive`` / ``queryObstacleTreeRecursive``: the construction below is a
     line-by-line port of these (float64 instead of RVO2's float32, same ε = 10⁻⁵), as specified in
-    ``crowd.md`` §6.1.
+    ``crowd.md`` §6.1 (steps 1–7 there map onto the functions below: neighbours → ``_orca_env``, agent
+    line → ``_agent_line``, obstacle lines → ``_obstacle_lines``, LP1–LP3 → ``_lp1``/``_lp2``/``_lp3``).
 
 Semantics (``crowd.md`` §6.1):
 
@@ -23,12 +24,31 @@ Semantics (``crowd.md`` §6.1):
 * agent lines with point v_i + c·u, c = ``collaboration`` (0.5 = reciprocal, 1 = full responsibility);
 * obstacle lines first (hard constraints in LP3), then agent lines; LP2, then LP3 if LP2 fails.
 
-Deviations from RVO2 (all only where RVO2 would produce NaN/inf):
+Numerics (float64, ε = 10⁻⁵):
+
+* the pair quantity ‖p‖² − r² (collision test and leg length ℓ = √(‖p‖² − r²)) is evaluated in float32 from
+  float32-rounded positions and radii, exactly as RVO2 evaluates it. ORCA drives neighbours to exact contact,
+  where this difference is ill-conditioned: in float64 it flips the collision branch (lines differing by
+  O(1) m/s) in ≈ 0.1 % of agent-steps of a circle-crossing crowd, in float32 it agrees with RVO2. Everything
+  else is float64;
+* the final velocity is clamped to ‖v‖ ≤ v_max (LP1 rounding on far-away projected lines can overshoot the
+  disc by ~10⁻⁸ m/s in LP3);
+* where the optimum is degenerate (LP3 on a flat objective, nearly antiparallel obstacle edges) float32 and
+  float64 legitimately pick different velocities; ``tests/agents/test_orca_parity.py`` states the measured
+  agreement.
+
+Deviations from RVO2 (only where RVO2 would produce NaN):
 
 * collision case with w = v − p/Δt = 0: ŵ = −unit(p) (move apart); if also p = 0 (coincident centres),
-  p is taken as (+1, 0) for j > i and (−1, 0) for j < i, so a pair separates symmetrically;
+  p is taken as (+1, 0) for j > i and (−1, 0) for j < i, so a pair separates symmetrically (RVO2 builds a
+  NaN line, which its LP then silently ignores);
 * obstacle vertex collision at distance 0 and cut-off projection with w = 0 use the edge normal instead of
   normalising a zero vector.
+
+Performance: the kernel is serial per env (no allocation in the agent loop); :func:`orca_step` switches to a
+``prange`` over envs from :data:`PARALLEL_MIN_BATCH` envs on. Numba code (e.g. a jitted env step or a
+ground-truth rollout) can call :func:`orca_kernel_serial` directly, skipping Python dispatch (≈ 3–6 µs per
+call for this many arguments) and input checks; ``bench/orca_kernel.py`` measures all three call paths.
 
 ``yields=False`` (rushing humans, §6.4) builds no agent lines for that agent (obstacle lines are kept), so it
 walks at its preferred velocity clipped to v_max. Rows with ``compute=False`` are returned unchanged.

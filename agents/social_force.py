@@ -4,7 +4,7 @@ Two models (``crowd.md`` §6.2) and the Moussaïd group terms (§6.3):
 
 ``model="sf"`` — the CrowdNav variant (Chen et al., "Crowd-robot interaction", ICRA 2019, code
 ``crowd_nav/policy/social_force``; kept by CrowdNav++ and GenSafeNav), an explicit Euler step of
-Helbing & Molnár's eq. (1) with an exponential isotropic repulsion::
+Helbing & Molnár's force balance with an exponential isotropic repulsion (``crowd.md`` §6.2 (a))::
 
     Δv_i = dt · [ KI (v_des,i − v_i) + Σ_j A exp((r_i + r_j − d_ij) / B) (p_i − p_j) / d_ij ]
     v_des,i = v_pref,i · unit(g_i − p_i)          (0 at the goal; not capped by the human speed cap)
@@ -13,21 +13,25 @@ Helbing & Molnár's eq. (1) with an exponential isotropic repulsion::
 with A = 2 m/s², B = 1 m, KI = 1 s⁻¹. The sum runs over the perceived agents j ≠ i.
 
 ``model="sf_hm"`` — D. Helbing, P. Molnár, "Social force model for pedestrian dynamics", Phys. Rev. E 51,
-4282 (1995): eq. (2) driving term (v₀ e − v)/τ with τ = 0.5 s; eq. (3)–(4) repulsive potential
-V_ab(b) = V₀ exp(−b/σ) with 2b = √((‖r_ab‖ + ‖r_ab − Δt v_b e_b‖)² − (Δt v_b)²), V₀ = 10 m²/s² (CrowdNav's
-value), σ = 0.3 m, force f_ab = −∇_{r_ab} V_ab (analytic gradient); eq. (5) field of view: weight 1 when
-the other is within ±50° of the desired direction e_a (``crowd.md`` §6.2; HM95 uses 2φ = 200°, i.e. ±100°),
-c = 0.5 outside; eq. (6)–(7) v ← v + Δt F, capped at 1.3 v₀ (v₀ = preferred speed). e_b is b's desired
-direction and v_b its current speed, as in the ``socialforce`` package (Kreiss) that CrowdNav wraps; Δt is
-the env step. Radii are not used (point pedestrians, as in HM95). Walls (eq. 5's U_aB) are not modelled.
+4282 (1995), §II (cited by term; equation numbering is not reproduced here): the acceleration term
+(v₀ e − v)/τ with τ = 0.5 s; the repulsive potential V_ab(b) = V₀ exp(−b/σ) with the elliptical
+2b = √((‖r_ab‖ + ‖r_ab − Δt v_b e_b‖)² − (Δt v_b)²), V₀ = 10 m²/s² (CrowdNav's value), σ = 0.3 m, force
+f_ab = −∇_{r_ab} V_ab (analytic gradient here); the field-of-view weight w = 1 when the other is within ±50°
+of the desired direction e_a (``crowd.md`` §6.2; HM95 uses 2φ = 200°, i.e. ±100°), c = 0.5 outside; and
+v ← v + Δt F, capped at 1.3 v₀ (v₀ = preferred speed). e_b is b's desired direction and v_b its current
+speed, as in the ``socialforce`` package (Kreiss) that CrowdNav wraps; Δt is the env step. Radii are not
+used (point pedestrians, as in HM95). Walls (the boundary potential U_aB) are not modelled.
 
 Group terms (``moussaid_group_acceleration``): M. Moussaïd, N. Perozo, S. Garnier, D. Helbing,
 G. Theraulaz, "The walking behaviour of pedestrian social groups and its impact on crowd dynamics",
-PLoS ONE 5(4): e10047 (2010), eqs. (2)–(5) of the Methods: f_vis = −β₁ α V_i (α: the head rotation needed
-to keep the group's centre of mass within the ±90° vision field, our simplification: the angle by which the
-centroid of the other members lies outside ±90° of the walking direction), f_att = q_A β₂ U_i (U_i unit
-vector to the centroid of the other members, q_A = 1 beyond (n − 1)/2 m), f_rep = Σ_k q_R β₃ W_ik
-(W_ik unit vector from member k to i, q_R = 1 within 0.55 m), β₁ = 4, β₂ = 3, β₃ = 1.
+PLoS ONE 5(4): e10047 (2010), the group force of its Methods (cited by term):
+
+* f_vis = −β₁ α V_i, α the head rotation needed to keep the group's centre of mass within the ±90° vision
+  field (our simplification: the angle by which the centroid of the other members lies outside ±90° of the
+  walking direction);
+* f_att = q_A β₂ U_i, U_i the unit vector to the centroid of the other members, q_A = 1 beyond (n − 1)/2 m;
+* f_rep = Σ_k q_R β₃ W_ik, W_ik the unit vector from member k to i, q_R = 1 within 0.55 m;
+* β₁ = 4, β₂ = 3, β₃ = 1.
 
 Edge cases never produce NaN: coincident agents push apart along ±x by index order, an agent at its goal
 has v_des = 0, and the HM potential uses b ≥ 10⁻⁶ m.
