@@ -293,7 +293,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     def _format(self, flat: np.ndarray) -> Any:
         if self.config.obs_mode == "flat":
             return flat
-        return {k: v.copy() for k, v in unflatten_obs(flat, self.config).items()}
+        return unflatten_obs(flat, self.config)  # views of a fresh array: nothing aliases later steps
 
     def _human_flat(self, i: int) -> np.ndarray:
         """Observation of human ``i`` in the robot's layout: ego = human i, others = other humans + robot."""

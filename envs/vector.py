@@ -29,6 +29,7 @@ from crowdgrid.envs.observation import dict_space, flat_observation, flat_space,
 
 __all__ = ["CrowdNavVectorEnv"]
 
+_EVENT_NAMES = np.array(sim.EVENTS, dtype=object)
 _EPISODE_KEYS = ("success", "collision", "timeout", "steps", "path_length", "return", "episode_cost")
 
 
@@ -113,7 +114,7 @@ class CrowdNavVectorEnv(VectorEnv):
             "cost": res.cost,
             "cost_current": res.cost_current,
             "cost_predicted": res.cost_predicted,
-            "event": np.array([sim.EVENTS[e] for e in res.event], dtype=object),
+            "event": _EVENT_NAMES[res.event],
         }
         if done.any():
             values = {
