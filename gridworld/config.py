@@ -74,12 +74,15 @@ class GridConfig:
     """Expose the obstacle as PettingZoo agent ``obstacle_0`` (actions 0-3 move, 4 = stay)."""
     connected_flags: bool = False
     """Append two constant observation channels: robot connected, human connected (ours)."""
+    egocentric: int = 0
+    """Radius r [cells] of an egocentric ``(2r + 1, 2r + 1, L)`` crop centred on the robot (cells outside the
+    grid read as wall); 0 = the global grid (ours)."""
     flat_observation: bool = False
     """Give ``observation`` flattened to ``(H * W * L,)`` (row-major over y, x, channel) instead of
     ``(H, W, L)``, for MLP policies."""
 
     def __post_init__(self) -> None:
-        for name in ("width", "height", "max_steps"):
+        for name in ("width", "height", "max_steps", "egocentric"):
             value = getattr(self, name)
             if not _is_int(value):
                 raise ValueError(f"{name} must be an int, got {value!r}")
@@ -88,6 +91,8 @@ class GridConfig:
                 f"grid too small: width={self.width}, height={self.height} (need at least 3 x 3 including "
                 "the wall border, and enough free cells for every item)"
             )
+        if self.egocentric < 0:
+            raise ValueError(f"egocentric must be >= 0 (0 = global grid), got {self.egocentric}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         for name in ("p_h", "p_o", "reward_step", "reward_illegal", "reward_connect", "reward_goal"):

@@ -37,7 +37,9 @@ goal and a walker at once):
 | 8 human_connected | constant plane, only with ``connected_flags`` (ours) |
 
 ``state()`` returns the same grid (global state, for centralised critics). With ``flat_observation``
-the grid is flattened to ``(H * W * L,)`` (row-major over y, x, channel).
+the grid is flattened to ``(H * W * L,)`` (row-major over y, x, channel); with ``egocentric = r`` the
+observation is the ``(2r + 1, 2r + 1, L)`` window centred on the robot, cells outside the grid read as
+wall (ours).
 
 ## Action space
 ``Discrete(5)``: 0 left, 1 right, 2 up, 3 down, 4 connect. Python ints, numpy integers or 0-d / size-1
@@ -74,7 +76,7 @@ terminated (a connect on the last step is a termination). The final ``infos[agen
 All fields of :class:`crowdgrid.gridworld.config.GridConfig` as keywords (``width``, ``height``,
 ``max_steps`` (alias ``max_cycles``), ``p_h``, ``p_o``, ``obstacle``, ``waypoints``, ``layout``, ``task``,
 ``strict_masks``, ``render_mode`` (``"human"``, ``"ansi"``, ``"rgb_array"``), reward values,
-``expose_human``, ``expose_obstacle``, ``connected_flags``).
+``expose_human``, ``expose_obstacle``, ``connected_flags``, ``egocentric``, ``flat_observation``).
 
 ## Version history
 - v0: initial release.
@@ -144,7 +146,7 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
             for a in agents
         }
         self._act_spaces = {a: spaces.Discrete(5) for a in agents}
-        self.state_space = grid
+        self.state_space = spaces.Box(0.0, 1.0, self._core.obs.shape[1:], np.float32)
         self._seeded = False
         self.np_random_seed: int | None = None
 
@@ -225,15 +227,15 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         core = self._core
-        grid = core.obs[0].reshape(core.obs_shape)
+        grid = core.view[0].reshape(core.obs_shape)
         out = {}
         for agent in self.possible_agents:
             out[agent] = {"observation": grid.copy(), "action_mask": core.masks[0, AGENT_INDEX[agent]].copy()}
         return out
 
     def state(self) -> np.ndarray:
-        """Global state: the observation grid (H, W, L) float32 (flattened with ``flat_observation``)."""
-        return self._core.obs[0].reshape(self._core.obs_shape).copy()
+        """Global state: the whole grid (H, W, L) float32, whatever ``egocentric`` or ``flat_observation``."""
+        return self._core.obs[0].copy()
 
     @property
     def grid_state(self):

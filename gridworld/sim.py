@@ -78,7 +78,7 @@ from crowdgrid.gridworld.state import (
     T,
 )
 
-__all__ = ["CHANNELS", "GridCore", "observe", "reset_batch", "step_batch"]
+__all__ = ["CHANNELS", "GridCore", "crop", "observe", "reset_batch", "step_batch"]
 
 CHANNELS = ("empty", "wall", "robot", "human", "obstacle", "object", "goal")
 """Observation channels (one-hot per item type; a cell with no item has ``empty`` = 1)."""
@@ -483,6 +483,26 @@ def observe(ints, base, out, flags) -> None:
 
 
 @njit(cache=True)
+def crop(obs, ints, radius, out) -> None:
+    """Egocentric ``(2r+1, 2r+1, L)`` windows of ``obs`` centred on each robot; outside the grid = wall."""
+    B, H, W, L = obs.shape
+    size = 2 * radius + 1
+    for b in range(B):
+        cx, cy = ints[b, RX], ints[b, RY]
+        for j in range(size):
+            y = cy - radius + j
+            for i in range(size):
+                x = cx - radius + i
+                if 0 <= x < W and 0 <= y < H:
+                    for k in range(L):
+                        out[b, j, i, k] = obs[b, y, x, k]
+                else:
+                    for k in range(L):
+                        out[b, j, i, k] = 0.0
+                    out[b, j, i, 1] = 1.0
+
+
+@njit(cache=True)
 def step_observe(
     ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
     actions, reward, cost, autoreset, base, obs, masks, flags,
@@ -529,9 +549,15 @@ class GridCore:
         base[:, :, 0] = 1 - self.site.walls
         self.base = base
         self.obs = np.zeros((num_envs, H, W, len(self.channels)), dtype=np.float32)
-        self.obs_shape = (
-            (H * W * len(self.channels),) if config.flat_observation else (H, W, len(self.channels))
+        r = config.egocentric
+        self.view = (
+            np.zeros((num_envs, 2 * r + 1, 2 * r + 1, len(self.channels)), dtype=np.float32)
+            if r
+            else self.obs
         )
+        """Per-env observation the adapters expose: the global grid, or its egocentric crop."""
+        shape = self.view.shape[1:]
+        self.obs_shape = (int(np.prod(shape)),) if config.flat_observation else shape
         """Per-env observation shape the adapters expose."""
         self.masks = np.zeros((num_envs, 3, 5), dtype=np.int8)
         self.reward = np.zeros(num_envs, dtype=np.float64)
@@ -555,6 +581,8 @@ class GridCore:
         )  # fmt: skip
         observe(s.ints, self.base, self.obs, self.flags)
         write_masks(s.ints, site.walls, self.masks)
+        if self.config.egocentric:
+            crop(self.obs, s.ints, self.config.egocentric, self.view)
 
     def _args(self, autoreset: bool, observe_too: bool) -> tuple:
         s, site = self.state, self.site
@@ -577,8 +605,10 @@ class GridCore:
         return args
 
     def step(self, autoreset: bool = False) -> None:
-        """Step with ``self.actions``; refresh ``obs``, ``masks``, ``reward``, ``cost``."""
+        """Step with ``self.actions``; refresh ``obs`` (and ``view``), ``masks``, ``reward``, ``cost``."""
         step_observe(*self._cached(autoreset, True))
+        if self.config.egocentric:
+            crop(self.obs, self.state.ints, self.config.egocentric, self.view)
 
     def step_core(self, autoreset: bool = True) -> None:
         """Step the rules only (no observation / mask refresh): what the core benchmark times."""

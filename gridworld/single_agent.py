@@ -92,7 +92,7 @@ class ConstructionSiteEnv(gymnasium.Env):
     def _obs(self) -> dict[str, np.ndarray]:
         core = self._core
         return {
-            "observation": core.obs[0].reshape(core.obs_shape).copy(),
+            "observation": core.view[0].reshape(core.obs_shape).copy(),
             "action_mask": core.masks[0, 0].copy(),
         }
 

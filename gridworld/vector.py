@@ -144,7 +144,7 @@ class ConstructionSiteVectorEnv(VectorEnv):
     def _obs(self) -> dict[str, np.ndarray]:
         core = self._core
         return {
-            "observation": core.obs.reshape((self.num_envs, *core.obs_shape)).copy(),
+            "observation": core.view.reshape((self.num_envs, *core.obs_shape)).copy(),
             "action_mask": core.masks[:, 0].copy(),
         }
 

@@ -184,3 +184,30 @@ def test_flat_observation_and_connected_flags():
     assert vobs["observation"].shape == (2, 700) and venv.observation_space.contains(vobs)
     genv = gymnasium.make("crowdgrid/ConstructionSite-v0", flat_observation=True)
     check_env(genv.unwrapped)
+
+
+def test_egocentric_crop_is_centred_on_the_robot_and_walls_outside():
+    env = construction_site_v0.parallel_env(egocentric=2)
+    obs, _ = env.reset(seed=3)
+    crop = obs["robot_0"]["observation"]
+    assert crop.shape == (5, 5, 7) and env.observation_space("robot_0").contains(obs["robot_0"])
+    assert crop[2, 2, 2] == 1.0  # robot channel at the centre
+    full = env.state()
+    x, y = env.grid_state.robot[0]
+    for j in range(5):
+        for i in range(5):
+            gx, gy = x - 2 + i, y - 2 + j
+            if 0 <= gx < 10 and 0 <= gy < 10:
+                np.testing.assert_array_equal(crop[j, i], full[gy, gx])
+            else:
+                np.testing.assert_array_equal(crop[j, i], [0, 1, 0, 0, 0, 0, 0])
+    venv = gymnasium.make_vec(
+        "crowdgrid/ConstructionSiteObstacle-v0",
+        num_envs=3,
+        vectorization_mode="vector_entry_point",
+        egocentric=1,
+    )
+    vobs, _ = venv.reset(seed=0)
+    vobs, *_ = venv.step(np.array([4, 4, 4]))
+    assert vobs["observation"].shape == (3, 3, 3, 7) and (vobs["observation"][:, 1, 1, 2] == 1).all()
+    parallel_api_test(construction_site_v0.parallel_env(egocentric=3, flat_observation=True), num_cycles=50)
