@@ -12,6 +12,7 @@ Usage::
     python examples/crowd_baselines.py --faithful           # reference quirks on (spec §9)
     python examples/crowd_baselines.py --protocol paper     # 5 seeds x 250 = 1250 episodes
     python examples/crowd_baselines.py --episodes 20 --seeds 0 --settings default   # quick look
+    python examples/crowd_baselines.py --itr-horizons --episodes 100 --seeds 0   # ITR/SD vs horizon k
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ class Args:
     """Planners to run."""
     faithful: bool = False
     """Restore the reference quirks (spec §9)."""
+    itr_horizons: bool = False
+    """Diagnostic instead of the table: ITR/SD when only the k-th ground-truth step counts (k = 1..5)."""
     out: Path = Path("runs/crowd_baselines")
     """Output folder."""
 
@@ -74,6 +77,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=d.settings)
     p.add_argument("--methods", nargs="+", choices=list(METHODS), default=d.methods)
     p.add_argument("--faithful", action="store_true")
+    p.add_argument("--itr-horizons", action="store_true")
     p.add_argument("--out", type=Path, default=d.out)
     return Args(**vars(p.parse_args(argv)))
 
@@ -86,10 +90,58 @@ def paper_row(setting: str, method: str) -> dict[str, object]:
     return row
 
 
+def itr_by_horizon(args: Args) -> None:
+    """ITR [%] and SD [m] per single horizon step k (and for any k = 1..5, the spec's definition).
+
+    Same episodes and seeds as :func:`evaluate`; the spec's rule (non-final steps, 0.6 m) with only the k-th
+    ground-truth future position of each human. Shows how strongly ITR depends on the horizon.
+    """
+    import numpy as np
+
+    from crowdgrid.agents.planners import make_planner
+    from crowdgrid.envs.evaluation import episode_seeds, make_crowd_env
+
+    rows = []
+    for setting in args.settings:
+        label, env_id = SETTINGS[setting]
+        env = make_crowd_env(env_id, metrics=True, faithful=args.faithful)
+        for method in args.methods:
+            planner = make_planner(method)
+            hits, dist, steps = np.zeros(6), [[] for _ in range(6)], 0
+            for _, seed in episode_seeds(args.seeds, args.episodes):
+                obs, _ = env.reset(seed=seed)
+                planner.reset(seed=seed)
+                done = False
+                while not done:
+                    obs, _, term, trunc, infos = env.step(
+                        {"robot_0": planner.act(obs["robot_0"], env.world_view())}
+                    )
+                    done = term["robot_0"] or trunc["robot_0"]
+                    steps += 1
+                    if done:
+                        break  # the final step is scored as the outcome
+                    d = np.linalg.norm(infos["robot_0"]["truth"] - env.world_view().robot_position, axis=-1)
+                    per_k = np.append(d.min(axis=0), d.min())  # (K + 1,): each k, then any k
+                    for j, v in enumerate(per_k):
+                        if v < 0.6:
+                            hits[j] += 1
+                            dist[j].append(v)
+            row: dict[str, object] = {"setting": label, "method": METHODS[method]}
+            for j, name in enumerate(["k=1", "k=2", "k=3", "k=4", "k=5", "any k"]):
+                sd = float(np.mean(dist[j])) if dist[j] else float("nan")
+                row[name] = f"{100 * hits[j] / steps:.2f} / {sd:.2f}"
+            rows.append(row)
+    print("ITR [%] / SD [m] counting only the k-th ground-truth step (pooled over steps):\n")
+    print(metrics_table(rows))
+
+
 def main(argv: list[str] | None = None) -> list[EvaluationResult]:
     from crowdgrid.agents.planners import make_planner
 
     args = parse_args(argv)
+    if args.itr_horizons:
+        itr_by_horizon(args)
+        return []
     results: list[EvaluationResult] = []
     rows: list[dict[str, object]] = []
     csv_rows: list[dict[str, object]] = []
