@@ -12,7 +12,8 @@ Our definition (``shared/spec/crowd.md`` §6.3; the seed paper's "Groups" OOD co
   u_m = s_g ĥ + k_f (c̄ + o_m ĥ⊥ − p_m), clipped to 1.3 s_g, with k_f = 1 s⁻¹; v_max = 1.3 s_g. Intra-group
   pairs use ORCA safety space 0.02 m (``orca_step(group=...)``).
 
-The Moussaïd et al. (2010) alternative (``group_model="moussaid"``) is not implemented.
+The Moussaïd et al. (2010) alternative (``group_model="moussaid"``: social force (a) plus the gaze, coherence
+and repulsion terms) is :func:`crowdgrid.agents.social_force.social_force_group_step`.
 """
 
 from __future__ import annotations

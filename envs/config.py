@@ -117,7 +117,7 @@ class CrowdConfig:
     groups: bool = False
     """Cohesive groups of 2–4 walking line-abreast to a shared goal (§6.3)."""
     group_model: str = "orca"
-    """Group motion model: ``"orca"`` (ORCA + formation attraction; only ``"orca"`` is implemented)."""
+    """Group motion: ``"orca"`` (ORCA + formation attraction) or ``"moussaid"`` (SF (a) + Moussaïd terms)."""
     group_gain: float = 1.0
     """Formation attraction gain k_f [1/s]."""
     group_spacing: float = 0.1
@@ -275,12 +275,12 @@ class CrowdConfig:
             raise bad("num_human_agents", f"must be in [0, num_humans={self.num_humans}]")
         if self.groups and self.num_humans == 1:
             raise bad("num_humans", "must be 0 or >= 2 with groups=True")
-        if self.groups and self.human_model != "orca":
+        if self.groups and self.group_model == "orca" and self.human_model != "orca":
+            raise bad("human_model", "must be 'orca' with groups=True and group_model='orca'")
+        if self.group_model == "moussaid" and self.human_model != "sf":
             raise bad(
-                "human_model", "must be 'orca' with groups=True (group_model 'moussaid' is not implemented)"
+                "human_model", "must be 'sf' with group_model='moussaid' (social force + Moussaid terms)"
             )
-        if self.group_model != "orca":
-            raise bad("group_model", "'moussaid' is not implemented; use 'orca'")
         if self.groups and self.layout != "circle":
             raise bad("groups", "is only defined for layout='circle'")
         if self.layout == "dense":

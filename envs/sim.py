@@ -322,7 +322,8 @@ def human_velocities(
 ) -> np.ndarray:
     """New velocities (B, A, 2) of all agents from the state at t (rows with ``compute=False`` unchanged).
 
-    ORCA (§6.1) with groups (§6.3) and rushing humans (§6.4), or social force (§6.2), via the kernels of
+    ORCA (§6.1) with groups (§6.3) and rushing humans (§6.4), or social force (§6.2) (with the Moussaïd
+    group terms for ``group_model="moussaid"``), via the kernels of
     :mod:`crowdgrid.agents.orca` / :mod:`crowdgrid.agents.social_force`.
     """
     if config.human_model == "orca":
@@ -348,6 +349,12 @@ def human_velocities(
             position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
             ~rushing, group,
         )  # fmt: skip
+    if config.groups and config.group_model == "moussaid":
+        from crowdgrid.agents.social_force import social_force_group_step
+
+        return social_force_group_step(
+            position, velocity, radius, goal, v_pref, compute, perceived, group, dt=config.dt
+        )
     return _kernel("sf")(
         position, velocity, radius, goal, v_pref, compute, perceived, dt=config.dt, model=config.human_model
     )

@@ -212,3 +212,14 @@ def test_state_and_world_view():
     np.testing.assert_allclose(s[-1, :2], view.robot_position, rtol=1e-6)
     np.testing.assert_allclose(s[:-1, 4], view.human_radius, rtol=1e-6)
     assert CrowdConfig().num_humans == view.human_position.shape[0]
+
+
+def test_moussaid_groups():
+    state, rngs, urng, _ = make_core(2, seed=1, scenario="groups", group_model="moussaid", human_model="sf")
+    for _ in range(60):
+        sim.step(state, np.zeros((2, 2)), rngs, uncertainty_rng=urng)
+        speed = np.linalg.norm(state.human_velocity, axis=-1)
+        assert np.isfinite(state.position).all()
+        assert np.all(speed <= state.human_v_pref * (1 + 1e-9))
+    with pytest.raises(ValueError, match="human_model"):
+        CrowdConfig.preset("groups", group_model="moussaid")
