@@ -211,3 +211,23 @@ def test_egocentric_crop_is_centred_on_the_robot_and_walls_outside():
     vobs, *_ = venv.step(np.array([4, 4, 4]))
     assert vobs["observation"].shape == (3, 3, 3, 7) and (vobs["observation"][:, 1, 1, 2] == 1).all()
     parallel_api_test(construction_site_v0.parallel_env(egocentric=3, flat_observation=True), num_cycles=50)
+
+
+def test_config_round_trips_and_deepcopy_gives_look_ahead():
+    import copy
+
+    from crowdgrid.gridworld.config import GridConfig
+
+    config = GridConfig(obstacle=True, p_h=0.3, waypoints=[[8, 2], [3, 8]], task="transport")
+    assert GridConfig(**config.to_dict()) == config
+    assert pickle.loads(pickle.dumps(config)) == config
+    env = construction_site_v0.parallel_env(**config.to_dict())
+    env.reset(seed=9)
+    twin = copy.deepcopy(env)
+    for a in (1, 3, 0, 2, 4):
+        if not env.agents:
+            break
+        ra = env.step({"robot_0": a})
+        rb = twin.step({"robot_0": a})
+        np.testing.assert_array_equal(ra[0]["robot_0"]["observation"], rb[0]["robot_0"]["observation"])
+    assert env.grid_state.ints is not twin.grid_state.ints
