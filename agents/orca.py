@@ -56,6 +56,7 @@ walks at its preferred velocity clipped to v_max. Rows with ``compute=False`` ar
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numba as nb
@@ -1096,6 +1097,17 @@ def orca_params(
         ValueError: naming the parameter, for τ, τ_o or Δt ≤ 0, negative safety spaces, non-finite values,
             or a collaboration coefficient outside (0, 1].
     """
+    return _params(
+        time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration
+    ).copy()
+
+
+def _params(time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration):
+    """:func:`orca_params`, memoised (the returned array is shared: do not modify it)."""
+    key = (time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration)
+    cached = _PARAMS_CACHE.get(key)
+    if cached is not None:
+        return cached
     for name, value, positive in (
         ("time_horizon", time_horizon, True),
         ("time_horizon_obst", time_horizon_obst, True),
@@ -1103,14 +1115,18 @@ def orca_params(
         ("safety_space", safety_space, False),
         ("group_safety_space", group_safety_space, False),
     ):
-        if not np.isfinite(value) or value < 0.0 or (positive and value <= 0.0):
+        value = float(value)
+        if not math.isfinite(value) or value < 0.0 or (positive and value <= 0.0):
             raise ValueError(f"{name} must be {'> 0' if positive else '>= 0'} and finite, got {value}")
-    if not (0.0 < collaboration <= 1.0):
+    if not (0.0 < float(collaboration) <= 1.0):
         raise ValueError(f"collaboration must be in (0, 1], got {collaboration}")
-    return np.array(
-        [time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration],
-        dtype=np.float64,
-    )
+    params = np.array([float(v) for v in key], dtype=np.float64)
+    if len(_PARAMS_CACHE) < 256:
+        _PARAMS_CACHE[key] = params
+    return params
+
+
+_PARAMS_CACHE: dict[tuple, np.ndarray] = {}
 
 
 def orca_step_kernel(
@@ -1232,7 +1248,7 @@ def orca_step(
     perceived = _as(perceived, np.bool_, s1, "perceived")
     yields = _as(yields, np.bool_, s1, "yields")
     group = _as(group, np.int64, s1, "group")
-    params = orca_params(time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration)
+    params = _params(time_horizon, time_horizon_obst, dt, safety_space, group_safety_space, collaboration)
     obst = _obstacles_from_arg(obstacles)
     bad = _check_inputs(
         position,
