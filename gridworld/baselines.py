@@ -42,6 +42,11 @@ class ShortestPathRobot:
     def act(self, observation: dict) -> int:
         grid = np.asarray(observation["observation"])
         mask = np.asarray(observation["action_mask"])
+        if grid.ndim != 3 or grid.shape[2] < 6:
+            raise ValueError(
+                f"ShortestPathRobot needs the global (H, W, L) grid observation, got shape {grid.shape} "
+                "(egocentric / flat_observation are not supported)"
+            )
         if mask[4]:
             self._last = None
             return 4

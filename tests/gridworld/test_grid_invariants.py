@@ -18,6 +18,10 @@ CONFIGS = [
     dict(task="transport", obstacle=True, p_h=0.3, p_o=0.3),
     dict(obstacle=True, expose_human=True, expose_obstacle=True),
     dict(width=6, height=5, obstacle=True, waypoints=((1, 1), (4, 3)), p_o=0.5),
+    dict(
+        layout="......\n......\n......\n......", obstacle=True, waypoints=((0, 0), (5, 3)), p_h=0.3, p_o=0.3
+    ),
+    dict(layout="#########\n#...#...#\n#.#...#.#\n#...#...#\n#########", task="transport", p_h=0.5),
 ]
 ALLOWED_REWARDS = (-0.01, -0.06, 0.99, 0.94)  # step, illegal, connect or goal, goal on a masked hold
 
@@ -45,7 +49,7 @@ def check_state(env, ref_mask, cells, obs) -> None:
         np.testing.assert_array_equal(obs["obstacle_0"]["action_mask"], [(bits >> a) & 1 for a in range(5)])
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     config_index=st.integers(0, len(CONFIGS) - 1),
     seed=st.integers(0, 2**31 - 1),
