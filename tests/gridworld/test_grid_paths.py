@@ -1,0 +1,71 @@
+"""The BFS distance tables the step loop reads agree with networkx shortest paths on the grid graph."""
+
+from __future__ import annotations
+
+import networkx as nx
+
+from crowdgrid.gridworld.config import GridConfig
+from crowdgrid.gridworld.layouts import grid_graph, site_for
+
+CLUTTERED = """
+##########
+#....#...#
+#.##.#.#.#
+#.#..#.#.#
+#.#.##.#.#
+#...#..#.#
+###.#.##.#
+#.....#..#
+#.###....#
+##########
+"""
+
+
+def test_human_and_obstacle_tables_match_networkx():
+    waypoints = ((8, 1), (1, 7), (6, 5))
+    site = site_for(GridConfig(layout=CLUTTERED, obstacle=True, waypoints=waypoints))
+    graph = grid_graph(site.walls)
+    W = site.width
+    checked = 0
+    for bx, by in site.object_cells[::3]:
+        g = graph.copy()
+        g.remove_node((bx, by))
+        targets = [n for n in ((bx - 1, by), (bx + 1, by), (bx, by - 1), (bx, by + 1)) if n in g]
+        human = nx.multi_source_dijkstra_path_length(g, targets)
+        field = site.human_table[by * W + bx]
+        for k, w in enumerate(waypoints):
+            obstacle = nx.single_source_shortest_path_length(g, w)
+            ofield = site.obstacle_table[by * W + bx, k]
+            for node in g.nodes:
+                x, y = node
+                assert ofield[y, x] == obstacle.get(node, 32767)
+        for node in g.nodes:
+            x, y = node
+            assert field[y, x] == human.get(node, 32767)
+            checked += 1
+        assert (field[site.walls == 1] == 32767).all()
+    assert checked > 300
+
+
+def test_object_cells_keep_the_patrol_connected():
+    waypoints = ((8, 1), (1, 7), (6, 5))
+    site = site_for(GridConfig(layout=CLUTTERED, obstacle=True, waypoints=waypoints))
+    graph = grid_graph(site.walls)
+    for bx, by in site.object_cells:
+        g = graph.copy()
+        g.remove_node((int(bx), int(by)))
+        assert all(nx.has_path(g, a, b) for a, b in zip(waypoints, waypoints[1:] + waypoints[:1]))
+        assert (int(bx), int(by)) not in waypoints
+    # and every other free cell is excluded for a reason: a waypoint, or its removal cuts the patrol
+    allowed = {(int(x), int(y)) for x, y in site.object_cells}
+    excluded = [n for n in graph.nodes if n not in allowed]
+    assert excluded, "the cluttered site has cut cells"
+    for node in excluded:
+        g = graph.copy()
+        g.remove_node(node)
+        cut = not all(
+            nx.has_path(g, a, b)
+            for a, b in zip(waypoints, waypoints[1:] + waypoints[:1])
+            if a in g and b in g
+        )
+        assert node in waypoints or cut, node
