@@ -199,6 +199,10 @@ def main(argv: list[str] | None = None) -> None:
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     threads = os.environ.get("NUMBA_NUM_THREADS", "default")
     print(f"machine: {cpu}; {affinity} usable cores; NUMBA_NUM_THREADS={threads}")
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    print(
+        f"load average at start: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (> cores: timings are contended)"
+    )
     print(f"median of {args.runs} warm runs, each >= {args.seconds} s\n")
 
     results: dict[str, float] = {}
@@ -236,6 +240,8 @@ def main(argv: list[str] | None = None) -> None:
     if big is not None:
         ok = "met" if big >= 200_000 else "MISSED"
         print(f"  core B={max(args.batches)}: {big:,.0f} env-steps/s (target >= 200,000 at B = 256: {ok})")
+    if hasattr(os, "getloadavg"):
+        print(f"  load average at end: {os.getloadavg()[0]:.1f}")
     if pz is not None and "core B=1" in results:
         print(f"  pettingzoo / core B=1 = {pz / results['core B=1']:.2f} (adapter overhead)")
 
