@@ -53,6 +53,23 @@ def _intrusion(robot_position, robot_radius, human_position, human_radius, visib
         out_predicted[b] = dp
 
 
+def _f64(x, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """C-contiguous float64 view/copy, broadcast to ``shape`` if given (no copy on the fast path)."""
+    if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous):
+        x = np.ascontiguousarray(x, dtype=np.float64)
+    if shape is not None and x.shape != shape:
+        x = np.ascontiguousarray(np.broadcast_to(x, shape))
+    return x
+
+
+def _bool(x, shape: tuple[int, ...]) -> np.ndarray:
+    if not (isinstance(x, np.ndarray) and x.dtype == np.bool_ and x.flags.c_contiguous):
+        x = np.ascontiguousarray(x, dtype=np.bool_)
+    if x.shape != shape:
+        x = np.ascontiguousarray(np.broadcast_to(x, shape))
+    return x
+
+
 def intrusion_depth(
     robot_position: np.ndarray,
     robot_radius: np.ndarray,
@@ -66,23 +83,23 @@ def intrusion_depth(
     comfort: float = 0.25,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Intrusion depths [m] (B,) into the current-position circles and into the predicted circles."""
-    robot_position = np.ascontiguousarray(robot_position, dtype=np.float64)
+    robot_position = _f64(robot_position)
     if robot_position.ndim != 2 or robot_position.shape[1] != 2:
         raise ValueError(f"robot_position must have shape (B, 2), got {robot_position.shape}")
     B = robot_position.shape[0]
-    robot_radius = np.ascontiguousarray(np.broadcast_to(robot_radius, (B,)), dtype=np.float64)
-    human_position = np.ascontiguousarray(human_position, dtype=np.float64)
+    human_position = _f64(human_position)
     if human_position.ndim != 3 or human_position.shape[0] != B or human_position.shape[2] != 2:
         raise ValueError(f"human_position must have shape (B={B}, N, 2), got {human_position.shape}")
     N = human_position.shape[1]
-    human_radius = np.ascontiguousarray(np.broadcast_to(human_radius, (B, N)), dtype=np.float64)
-    visible = np.ascontiguousarray(np.broadcast_to(visible, (B, N)), dtype=np.bool_)
-    predictions = np.ascontiguousarray(predictions, dtype=np.float64)
+    predictions = _f64(predictions)
     if predictions.ndim != 4 or predictions.shape[:2] != (B, N) or predictions.shape[3] != 2:
         raise ValueError(f"predictions must have shape (B={B}, N={N}, K', 2), got {predictions.shape}")
     Kp = predictions.shape[2]
-    radius = np.ascontiguousarray(np.broadcast_to(radius, (B, N, Kp)), dtype=np.float64)
-    prediction_valid = np.ascontiguousarray(np.broadcast_to(prediction_valid, (B, N)), dtype=np.bool_)
+    robot_radius = _f64(robot_radius, (B,))
+    human_radius = _f64(human_radius, (B, N))
+    radius = _f64(radius, (B, N, Kp))
+    visible = _bool(visible, (B, N))
+    prediction_valid = _bool(prediction_valid, (B, N))
     if not comfort >= 0:
         raise ValueError(f"comfort must be >= 0 [m], got {comfort}")
     current = np.empty(B)

@@ -185,6 +185,27 @@ def _publish_store(
                     past_predictions[b, h, 0, k, 1] = predictions[b, h, k, 1]
 
 
+@njit(cache=True)
+def _observe_cv_fused(
+    positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
+    gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
+    history, history_mask, scores, score_valid, covered,
+    dt, predictions, prediction_valid, mode_mean, lo, hi, radius,
+):  # fmt: skip
+    """The whole CV step in one dispatch (score, update, append, predict, publish, store)."""
+    _score_update_append(
+        positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
+        gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
+        history, history_mask, scores, score_valid, covered,
+    )  # fmt: skip
+    _cv_predict(history, history_mask, dt, predictions)
+    prediction_valid[...] = visible
+    _publish_store(
+        predictions, prediction_valid, delta, weights, index, mode_mean, do_update, lo, hi,
+        radius, past_predictions, past_radius, past_valid,
+    )  # fmt: skip
+
+
 class UncertaintyPipeline:
     """Predictor + per-(env, human, step) conformal radii for B envs with N human slots (crowd.md §3).
 
@@ -247,6 +268,11 @@ class UncertaintyPipeline:
             self._predictor = make_predictor("learned", dt=dt, horizon=self.horizon)
         B, N, K, M = self.num_envs, self.num_humans, self.horizon, self.gammas.size
         self.init_radius = 0.1 * np.arange(1, K + 1, dtype=np.float64)  # (K,) [m]
+        self._has_uncertainty = self.uncertainty != "none"
+        self._sampled = self._has_uncertainty and mode == "sample"
+        self._loss_seed = aci_loss == "seed"
+        self._mode_mean = mode == "mean"
+        self._zeros = np.zeros((B, N, K))
         self.state = UncertaintyState(
             history=np.zeros((B, N, HISTORY_LENGTH, 2)),
             history_mask=np.zeros((B, N, HISTORY_LENGTH), bool),
@@ -337,25 +363,37 @@ class UncertaintyPipeline:
     ) -> None:
         """Post-step world positions (B, N, 2) [m] and visibility (B, N) bool: score, update, predict."""
         B, N, K = self.num_envs, self.num_humans, self.horizon
-        positions = np.ascontiguousarray(positions, dtype=np.float64)
-        visible = np.ascontiguousarray(visible, dtype=np.bool_)
+        if not (
+            isinstance(positions, np.ndarray)
+            and positions.dtype == np.float64
+            and positions.flags.c_contiguous
+        ):
+            positions = np.ascontiguousarray(positions, dtype=np.float64)
+        if not (isinstance(visible, np.ndarray) and visible.dtype == np.bool_ and visible.flags.c_contiguous):
+            visible = np.ascontiguousarray(visible, dtype=np.bool_)
         if positions.shape != (B, N, 2):
             raise ValueError(f"positions must have shape {(B, N, 2)}, got {positions.shape}")
         if visible.shape != (B, N):
             raise ValueError(f"visible must have shape {(B, N)}, got {visible.shape}")
         s = self.state
-        has_unc = self.uncertainty != "none"
-        uniforms = rng.random((B, N, K)) if (has_unc and self.mode == "sample") else np.zeros((B, N, K))
+        has_unc = self._has_uncertainty
+        uniforms = rng.random((B, N, K)) if self._sampled else self._zeros
+        if K and self.predictor_name == "cv":
+            _observe_cv_fused(
+                positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights,
+                s.index, self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, has_unc, uniforms,
+                s.history, s.history_mask, s.scores, s.score_valid, s.covered,
+                self.dt, s.predictions, s.prediction_valid, self._mode_mean, _CLIP[0], _CLIP[1], s.radius,
+            )  # fmt: skip
+            return
         _score_update_append(
             positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
-            self.gammas, self.alpha, _SIGMA, _ETA, self.aci_loss == "seed", has_unc, uniforms,
+            self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, has_unc, uniforms,
             s.history, s.history_mask, s.scores, s.score_valid, s.covered,
         )  # fmt: skip
         if K == 0:
             return
-        if self.predictor_name == "cv":
-            _cv_predict(s.history, s.history_mask, self.dt, s.predictions)
-        elif self.predictor_name == "truth":
+        if self.predictor_name == "truth":
             if truth is None:
                 raise ValueError("predictor='truth' needs truth=(B, N, K, 2) future positions in observe()")
             truth = np.asarray(truth, dtype=np.float64)
@@ -366,6 +404,6 @@ class UncertaintyPipeline:
             s.predictions[...] = self._predictor.predict_batch(s.history, s.history_mask)
         s.prediction_valid[...] = visible
         _publish_store(
-            s.predictions, s.prediction_valid, s.delta, s.weights, s.index, self.mode == "mean", has_unc,
+            s.predictions, s.prediction_valid, s.delta, s.weights, s.index, self._mode_mean, has_unc,
             _CLIP[0], _CLIP[1], s.radius, s.past_predictions, s.past_radius, s.past_valid,
         )  # fmt: skip
