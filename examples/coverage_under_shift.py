@@ -30,8 +30,8 @@ class Args:
     """Env steps per phase (in distribution, then rushing)."""
     num_envs: int = 16
     """Batched crowd envs."""
-    k: int = 5
-    """Prediction step shown in panel (b) (1..5)."""
+    ks: str = "1,5"
+    """Prediction steps k shown in panel (b), comma-separated (1..5)."""
     stream_length: int = 12_000
     """Length of the synthetic stream of panel (a)."""
     period: int = 2000
@@ -57,7 +57,7 @@ def rolling(x: np.ndarray, w: int) -> np.ndarray:
 
 
 def crowd_phase(scenario: str, args: Args, seed: int):
-    """Per-step DtACI coverage counts for step k and all valid scores (per k) of one phase."""
+    """Per-step DtACI coverage counts (T, K), valid counts (T, K) and the valid scores per step and k."""
     cfg = CrowdConfig.preset(scenario)
     state = sim.make_state(cfg, args.num_envs)
     rngs = [np.random.default_rng([seed, b]) for b in range(args.num_envs)]
@@ -68,10 +68,10 @@ def crowd_phase(scenario: str, args: Args, seed: int):
         d = state.robot_goal - state.robot_position
         action = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         sim.step(state, action, rngs, reset_envs=state.done.copy())
-        v = pipe.score_valid[..., args.k - 1]
-        hits.append(int((pipe.covered[..., args.k - 1] & v).sum()))
-        counts.append(int(v.sum()))
-        scores.append(pipe.scores[..., args.k - 1][v])
+        v = pipe.score_valid
+        hits.append((pipe.covered & v).sum(axis=(0, 1)))
+        counts.append(v.sum(axis=(0, 1)))
+        scores.append([pipe.scores[..., k][v[..., k]] for k in range(v.shape[-1])])
     return np.array(hits), np.array(counts), scores
 
 
@@ -89,18 +89,23 @@ def main() -> None:
     # (b) crowd env, in distribution then rushing
     h_in, n_in, s_in = crowd_phase("default", args, args.seed)
     h_sh, n_sh, s_sh = crowd_phase("rushing", args, args.seed + 1)
-    radius = SplitConformal().fit(np.concatenate(s_in), 0.1).threshold
+    K = h_in.shape[1]
+    radius = np.array(
+        [SplitConformal().fit(np.concatenate([s[k] for s in s_in]), 0.1).threshold for k in range(K)]
+    )
     hits = np.concatenate([h_in, h_sh])
     counts = np.concatenate([n_in, n_sh])
-    split_hits = np.array([int((s <= radius).sum()) for s in s_in + s_sh])
+    split_hits = np.array([[int((s[k] <= radius[k]).sum()) for k in range(K)] for s in s_in + s_sh])
+    ks = [int(k) for k in args.ks.split(",")]
     print(
         f"synthetic: miscoverage ACI {aci_err.mean():.4f}, DtACI {dt_err.mean():.4f}, "
         f"split {split_err.mean():.4f}"
     )
     for name, sl in (("default", slice(0, args.steps)), ("rushing", slice(args.steps, None))):
-        n = counts[sl].sum()
-        print(f"crowd {name}: k={args.k} coverage DtACI {hits[sl].sum() / n:.4f}, "
-              f"fixed radius {radius:.3f} m {split_hits[sl].sum() / n:.4f} over {n} samples")  # fmt: skip
+        n = counts[sl].sum(axis=0)
+        for k in range(K):
+            print(f"crowd {name}: k={k + 1} coverage DtACI {hits[sl, k].sum() / n[k]:.4f}, fixed radius "
+                  f"{radius[k]:.3f} m {split_hits[sl, k].sum() / n[k]:.4f} over {n[k]} samples")  # fmt: skip
 
     try:
         import matplotlib
@@ -120,15 +125,16 @@ def main() -> None:
             f"{args.period} steps", ylim=(0.5, 1.02))  # fmt: skip
     ax1.legend(loc="lower left")
     cw = max(5, args.steps // 15)
-    num = rolling(hits, cw)
-    den = np.maximum(rolling(counts, cw), 1e-9)
-    snum = rolling(split_hits, cw)
-    tt = np.arange(cw, hits.size + 1)
-    ax2.plot(tt, num / den, label="DtACI radius (online)")
-    ax2.plot(tt, snum / den, label=f"fixed radius {radius:.2f} m (split, in-dist.)")
+    tt = np.arange(cw, hits.shape[0] + 1)
+    for i, k in enumerate(ks):
+        den = np.maximum(rolling(counts[:, k - 1], cw), 1e-9)
+        color = f"C{i}"
+        ax2.plot(tt, rolling(hits[:, k - 1], cw) / den, color=color, label=f"k={k}: DtACI radius (online)")
+        ax2.plot(tt, rolling(split_hits[:, k - 1], cw) / den, color=color, ls=":",
+                 label=f"k={k}: fixed {radius[k - 1]:.2f} m (split, in-dist.)")  # fmt: skip
     ax2.axvline(args.steps, color="grey", lw=1)
     ax2.axhline(0.9, color="k", lw=0.8, ls="--")
-    ax2.set(xlabel="env step (default | rushing)", ylabel=f"coverage of k={args.k} ({cw}-step mean)",
+    ax2.set(xlabel="env step (default | rushing)", ylabel=f"coverage ({cw}-step mean)",
             title=f"(b) crowd env, CV predictor, {args.num_envs} envs", ylim=(0.5, 1.02))  # fmt: skip
     ax2.legend(loc="lower left")
     fig.tight_layout()
