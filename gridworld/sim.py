@@ -455,13 +455,6 @@ def reset_batch(ints, floats, rng, walls, cells, object_cells, fixed, htable, pa
 
 
 @njit(cache=True)
-def _mark(out, b, x, y, channel) -> None:
-    if x >= 0:
-        out[b, y, x, 0] = 0.0
-        out[b, y, x, channel] = 1.0
-
-
-@njit(cache=True)
 def observe(ints, base, out, flags) -> None:
     """Write the one-hot observation (B, H, W, L) float32 into ``out`` (``base`` = static channels)."""
     H, W, L = base.shape
@@ -475,11 +468,11 @@ def observe(ints, base, out, flags) -> None:
                 if flags:
                     out[b, y, x, 7] = rc
                     out[b, y, x, 8] = hc
-        _mark(out, b, ints[b, GX], ints[b, GY], 6)
-        _mark(out, b, ints[b, BX], ints[b, BY], 5)
-        _mark(out, b, ints[b, RX], ints[b, RY], 2)
-        _mark(out, b, ints[b, HX], ints[b, HY], 3)
-        _mark(out, b, ints[b, OX], ints[b, OY], 4)
+        for col, channel in ((GX, 6), (BX, 5), (RX, 2), (HX, 3), (OX, 4)):  # (x column, channel); y = x + 1
+            x, y = ints[b, col], ints[b, col + 1]
+            if x >= 0:
+                out[b, y, x, 0] = 0.0
+                out[b, y, x, channel] = 1.0
 
 
 @njit(cache=True)
