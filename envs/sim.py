@@ -139,6 +139,8 @@ def _orca_call(config: CrowdConfig):
                 yields, group, params, geometry, links, tree, out,
             )  # fmt: skip
 
+    if len(_ORCA_FAST) > 64:  # bounded: sweeps create many configs
+        _ORCA_FAST.clear()
     _ORCA_FAST[id(config)] = (config, fn)
     return fn
 
@@ -635,7 +637,7 @@ def step(
     period = cfg.goal_change_period
     respawned = np.zeros((B, N), bool)
     # respawn candidates: per-human arrival (circle/square/dense), group centroids (groups: every env)
-    candidates = stepping if cfg.groups else stepping & arrived
+    candidates = stepping.copy() if cfg.groups else stepping & arrived
     goal_step = bool(period) and bool(np.any(stepping & (state.step_count % period == 0)))
     for b in np.flatnonzero(stepping if goal_step else candidates):
         if period and state.step_count[b] % period == 0:
