@@ -83,6 +83,7 @@ CROWD_MODULE_DEFAULTS: dict[str, Any] = {
     "cost_hiddens": (64,),  # cost-critic MLP hidden layers
     "log_std_init": 0.0,  # initial log std of the Gaussian [log(m/s)]
     "learn_log_std": False,  # seed: std fixed at 1
+    "num_rows": 20,  # N_o, only needed to split a flat observation (obs_mode="flat")
     "max_seq_len": 31,  # RLlib training chunk length: rollout fragment (seed: 30) + 1 bootstrap row
 }
 
@@ -161,6 +162,23 @@ class _RobotHumanEncoder(nn.Module):
         return torch.cat([r, a], dim=-1)
 
 
+def _dict_space_from_flat(size: int, n_rows: int) -> gym.spaces.Dict:
+    """The Dict layout of a flat crowd observation of ``size`` = 10 + N_o(3K + 3) values (spec §3 order)."""
+    k3 = (size - 10) / n_rows - 3
+    if size <= 10 or k3 < 0 or k3 != int(k3) or int(k3) % 3:
+        raise ValueError(f"flat observation size {size} is not 10 + {n_rows}(3K + 3) for an integer K")
+    K = int(k3) // 3
+    shapes = {
+        "robot_node": (1, 7),
+        "temporal_edges": (1, 2),
+        "spatial_edges": (n_rows, 2 * (K + 1)),
+        "conformity_scores": (n_rows, K),
+        "visible_masks": (n_rows,),
+        "detected_human_num": (1,),
+    }
+    return gym.spaces.Dict({k: gym.spaces.Box(-np.inf, np.inf, shapes[k], np.float32) for k in OBS_KEYS})
+
+
 def _robot_features(obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
     node = obs["robot_node"][..., 0, :]  # (..., 7)
     goal = node[..., 3:5] - node[..., 0:2]
@@ -186,10 +204,14 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
             raise ValueError(f"model_config: unknown crowd-module keys {sorted(unknown)}")
         self._cfg = cfg
         space = self.observation_space
+        self._flat_shapes: dict[str, tuple[int, ...]] | None = None
+        if isinstance(space, gym.spaces.Box) and len(space.shape) == 1:
+            space = _dict_space_from_flat(space.shape[0], int(cfg["num_rows"]))
+            self._flat_shapes = {k: space[k].shape for k in OBS_KEYS}
         if not isinstance(space, gym.spaces.Dict):
             raise ValueError(
-                "observation_space must be the crowd env's Dict (obs_mode='dict'), "
-                f"got {type(space).__name__}"
+                "observation_space must be the crowd env's Dict (obs_mode='dict') or its flat Box "
+                f"(obs_mode='flat'), got {space}"
             )
         missing = [
             k
@@ -255,6 +277,17 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
     def get_initial_state(self) -> dict[str, np.ndarray]:
         return {"h": np.zeros((self.gru_hidden,), dtype=np.float32)}
 
+    def _obs(self, batch: Mapping[str, Any]) -> Mapping[str, torch.Tensor]:
+        obs = batch[Columns.OBS]
+        if self._flat_shapes is None:
+            return obs
+        out, i = {}, 0
+        for key, shape in self._flat_shapes.items():
+            n = math.prod(shape)
+            out[key] = obs[..., i : i + n].reshape(*obs.shape[:-1], *shape)
+            i += n
+        return out
+
     def _rows(self, obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         rows = obs["spatial_edges"][..., : self.pos_cols]
         if self.use_radii:
@@ -271,7 +304,7 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
         return out.reshape(*lead, out.shape[-1])
 
     def _trunk(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        obs = batch[Columns.OBS]
+        obs = self._obs(batch)
         x = self._encode(self.encoder, obs)  # (B, T, F)
         if x.dim() == 2:  # no time axis (direct use outside RLlib's connectors)
             x = x.unsqueeze(1)
@@ -316,8 +349,7 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
             if embeddings is None:
                 embeddings, _ = self._trunk(batch)
             return self.cost_head(embeddings).squeeze(-1)
-        obs = batch[Columns.OBS]
-        x = self._encode(self.cost_encoder, obs)
+        x = self._encode(self.cost_encoder, self._obs(batch))
         if x.dim() == 2:
             x = x.unsqueeze(1)
         return self.cost_head(x).squeeze(-1)

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PREFIX", "available", "info", "is_pretrained", "load_pretrained", "resolve"]
+__all__ = ["PREFIX", "available", "info", "is_pretrained", "load_pretrained", "resolve", "ship"]
 
 PREFIX = "pretrained:"
 _ROOT = Path(__file__).resolve().parent
@@ -55,3 +55,24 @@ def load_pretrained(name: str, **kwargs: Any) -> Any:
     from crowdgrid.policies.evaluate import ModulePolicy
 
     return ModulePolicy.from_checkpoint(resolve(name), **kwargs)
+
+
+def ship(module_dir: str | Path, name: str, meta: dict[str, Any], root: str | Path | None = None) -> Path:
+    """Copy an RLModule checkpoint directory to ``<root>/<name>/`` (default: here) with ``info.json``.
+
+    ``meta`` should hold ``preset``, ``algo``, ``seed``, ``timesteps``, ``env_config`` and ``command``.
+    Only the module's own files are copied; ``ValueError`` if ``module_dir`` is not a module checkpoint.
+    """
+    import shutil
+
+    src = Path(module_dir)
+    files = ("class_and_ctor_args.pkl", "module_state.pkl", "metadata.json")
+    if not all((src / f).exists() for f in files[:2]):
+        raise ValueError(f"{str(module_dir)!r} is not an RLModule checkpoint directory")
+    dst = Path(root or _ROOT) / name
+    dst.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        if (src / f).exists():
+            shutil.copy2(src / f, dst / f)
+    (dst / "info.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return dst

@@ -178,3 +178,31 @@ def test_bad_config_raises_value_error():
         _module(gru_hiden=64)
     with pytest.raises(ValueError, match="cost_critic"):
         _module(cost_critic="twin")
+
+
+def test_flat_observation_gives_the_same_outputs_as_dict():
+    """obs_mode="flat" (spec §3 order: 10 + N_o(3K + 3) = 370 values) is split inside the module."""
+    keys = ("robot_node", "temporal_edges", "spatial_edges", "conformity_scores", "visible_masks")
+    keys += ("detected_human_num",)
+    flat_space = gym.spaces.Box(-np.inf, np.inf, (10 + N_O * (3 * K + 3),), np.float32)
+    torch.manual_seed(0)
+    flat_m = CrowdAttentionGRUModule(
+        observation_space=flat_space, action_space=gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    )
+    dict_m = _module()
+    dict_m.load_state_dict(flat_m.state_dict())
+    obs = _obs(np.random.default_rng(5), [0, 6, 20], T=2)
+    flat = np.concatenate([obs[k].reshape(3, 2, -1) for k in keys], axis=-1)
+    assert flat.shape == (3, 2, 370)
+    h = torch.zeros(3, flat_m.gru_hidden)
+    batch = {Columns.OBS: torch.as_tensor(flat), Columns.STATE_IN: {"h": h}}
+    with torch.no_grad():
+        out = flat_m.forward_train(batch)
+        c = flat_m.compute_cost_values(batch)
+    ref = _run(dict_m, obs)
+    assert torch.equal(out[Columns.ACTION_DIST_INPUTS], ref[0]) and torch.equal(c, ref[2])
+    with pytest.raises(ValueError, match="flat observation size"):
+        CrowdAttentionGRUModule(
+            observation_space=gym.spaces.Box(-1, 1, (371,), np.float32),
+            action_space=gym.spaces.Box(-np.inf, np.inf, (2,), np.float32),
+        )

@@ -1,0 +1,128 @@
+"""Evaluate crowd robots (shipped checkpoints, baselines) in distribution and under OOD presets; plot curves.
+
+Runs :func:`crowdgrid.policies.evaluate.evaluate_policy` (the harness: same episode seeds for every policy,
+SR/CR/TR/NT/PL/ITR/SD with 95 % CIs) for every (env, policy) pair, prints and writes one table
+(``<output>/evaluation.md`` / ``.csv``) next to the seed paper's Table I/II rows (crowd spec §10), and, with
+``--curves``, draws the learning curves (return, success, cost, λ against env steps) of the training runs
+written by ``examples/train_crowd.py`` to ``<output>/learning_curves.png``.
+
+Example (the shipped results)::
+
+    python examples/evaluate_crowd.py --policies pretrained:ours-cv pretrained:rl_no_aci-cv orca sf \\
+        --episodes 500 --curves runs/crowd --output runs/crowd/eval
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from pathlib import Path
+
+ENVS = {
+    "crowdgrid/CrowdNav-v0": "in-dist.",
+    "crowdgrid/CrowdNavRushing-v0": "rushing",
+    "crowdgrid/CrowdNavSF-v0": "SF humans",
+    "crowdgrid/CrowdNavGroups-v0": "groups",
+}
+
+# Seed paper (Yao et al., CoRL 2025) Tables I-II, 1250 episodes, SR mean over 3 seeds (crowd spec §10).
+PAPER = {
+    "in-dist.": {"Ours w/ CV": (96.03, 3.73, 0.24, 17.88, 24.51, 2.40, 0.45),
+                 "RL w/o ACI": (92.67, 7.33, 0.00, 12.89, 19.42, 10.62, 0.39),
+                 "ORCA": (67.84, 27.52, 4.64, 22.80, 19.74, 1.10, 0.50),
+                 "SF": (15.60, 21.44, 62.96, 30.23, 34.64, 3.78, 0.42)},
+    "rushing": {"Ours w/ CV": (87.07, 12.75, 0.19, 18.74, 24.57, 5.29, 0.40),
+                "RL w/o ACI": (74.19, 25.81, 0.00, 13.31, 18.20, 18.23, 0.37),
+                "ORCA": (60.32, 34.96, 4.72, 23.41, 19.84, 2.95, math.nan),
+                "SF": (12.24, 19.12, 68.64, 32.06, 36.15, 5.31, 0.40)},
+    "SF humans": {"Ours w/ CV": (98.48, 1.39, 0.13, 19.02, 25.84, 2.04, 0.43),
+                  "RL w/o ACI": (95.68, 4.32, 0.00, 12.35, 18.99, 9.98, 0.39),
+                  "ORCA": (92.56, 4.88, 2.56, 22.36, 21.91, 0.72, 0.48),
+                  "SF": (12.08, 6.72, 81.20, 29.76, 40.56, 1.60, 0.45)},
+    "groups": {"Ours w/ CV": (94.51, 5.41, 0.08, 21.16, 30.61, 3.00, 0.43),
+               "RL w/o ACI": (71.07, 28.93, 0.00, 14.87, 21.35, 20.17, 0.36),
+               "ORCA": (49.44, 46.72, 3.84, 22.98, 19.37, 20.46, 0.39),
+               "SF": (2.56, 97.44, 0.00, 9.41, 9.91, 23.59, 0.35)},
+}  # fmt: skip
+PAPER_COLUMNS = ("SR", "CR", "TR", "NT", "PL", "ITR", "SD")
+
+
+def plot_curves(run_root: Path, path: Path) -> Path | None:
+    """2×2 learning curves (return, success, cost, λ vs env steps) of every ``<run_root>/*/metrics.csv``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = sorted(p for p in run_root.glob("*/metrics.csv"))
+    if not runs:
+        return None
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    panels = (("return_mean", "episode return"), ("success", "success rate"), ("cost", "episode cost"),
+              ("lambda", "Lagrange multiplier λ"))  # fmt: skip
+    for csv_path in runs:
+        rows = list(csv.DictReader(csv_path.open()))
+        steps = [float(r["timesteps"]) for r in rows]
+        for ax, (key, title) in zip(axes.flat, panels):
+            ys = [float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows]
+            if any(math.isfinite(y) for y in ys):
+                ax.plot(steps, ys, label=csv_path.parent.name)
+            ax.set_title(title)
+    axes[1, 0].axhline(0.4, color="k", ls="--", lw=0.8, label="cost limit 0.4")
+    for ax in axes[1]:
+        ax.set_xlabel("env steps")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("crowdgrid/CrowdNav-v0, seed 0 (smoothed over the last 100 episodes)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policies", nargs="+", default=["pretrained:ours-cv", "pretrained:rl_no_aci-cv"])
+    parser.add_argument("--envs", nargs="+", default=list(ENVS))
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--curves", default=None, help="directory of training runs (*/metrics.csv)")
+    parser.add_argument("--output", default="runs/crowd/eval")
+    args = parser.parse_args()
+
+    from crowdgrid.envs.stats import format_table
+    from crowdgrid.policies.evaluate import evaluate_policy, load_policy, write_results
+
+    out = Path(args.output)
+    if args.curves:
+        png = plot_curves(Path(args.curves), out / "learning_curves.png")
+        print(f"learning curves: {png}")
+    results = []
+    for env_id in args.envs:
+        for spec in args.policies:
+            t0 = time.perf_counter()
+            name, policy = load_policy(spec, env_id)
+            res = evaluate_policy(env_id, policy, args.seeds, args.episodes, name=name)
+            results.append(res)
+            sr = res.summary.get("SR")
+            print(f"{env_id:30s} {name:26s} SR {sr} ({time.perf_counter() - t0:.0f} s)", flush=True)
+            write_results(results, out)  # keep partial results if interrupted
+    md = write_results(results, out)
+    print(md.read_text())
+    paper_rows = [
+        {"setting": setting, "method": method, **dict(zip(PAPER_COLUMNS, values))}
+        for setting, methods in PAPER.items()
+        for method, values in methods.items()
+    ]
+    paper = format_table(paper_rows, fmt="markdown")
+    (out / "paper_rows.md").write_text(paper)
+    print("Seed paper (Tables I-II, 1250 episodes):")
+    print(paper)
+
+
+if __name__ == "__main__":
+    main()

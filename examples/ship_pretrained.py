@@ -1,0 +1,56 @@
+"""Copy the robot modules of ``examples/train_crowd.py`` runs into ``crowdgrid/policies/pretrained/``.
+
+Usage::
+
+    python examples/ship_pretrained.py --runs runs/crowd --presets ours rl_no_aci --suffix -cv
+
+Each ``<runs>/<preset>/module`` becomes ``pretrained/<preset><suffix>/`` with an ``info.json`` recording the
+preset, algorithm, seed, env steps trained (last row of ``metrics.csv``), the env configuration the policy
+expects and the training command (``command.txt``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="runs/crowd")
+    parser.add_argument("--presets", nargs="+", default=["ours", "rl_no_aci"])
+    parser.add_argument("--suffix", default="-cv")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    from crowdgrid.policies.crowd_presets import CROWD_ALGOS
+    from crowdgrid.policies.presets import load_preset
+    from crowdgrid.policies.pretrained import ship
+
+    for name in args.presets:
+        run = Path(args.runs) / name
+        rows = list(csv.DictReader((run / "metrics.csv").open()))
+        last = rows[-1]
+        preset = load_preset(run / "preset.yaml")
+        command = (run / "command.txt").read_text().strip()
+        meta = {
+            "preset": name,
+            "algo": CROWD_ALGOS.get(name, "ppo"),
+            "seed": args.seed,
+            "env_id": "crowdgrid/CrowdNav-v0",
+            "env_config": dict(preset.env_config),
+            "timesteps": int(float(last["timesteps"])),
+            "iterations": int(float(last["iteration"])),
+            "train_return_mean": float(last["return_mean"]),
+            "train_success": float(last["success"]),
+            "train_episode_cost": float(last["cost"]),
+            "lambda": float(last["lambda"]) if last["lambda"] not in ("", "nan") else None,
+            "command": command,
+        }
+        dst = ship(run / "module", name + args.suffix, meta)
+        print(f"{dst}: {meta['timesteps']} steps, success {meta['train_success']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
