@@ -39,6 +39,7 @@ __all__ = [
     "ade_fde",
     "build_inputs",
     "forward_numpy",
+    "forward_sparse",
     "generate_windows",
     "main",
     "train",
@@ -134,6 +135,45 @@ def forward_numpy(
     return cv + out.reshape(*out.shape[:-1], OBS, 2)
 
 
+def forward_sparse(
+    params: dict[str, np.ndarray], ego: np.ndarray, neighbours: np.ndarray, nmask: np.ndarray, cv: np.ndarray
+) -> np.ndarray:
+    """:func:`forward_numpy` evaluating the neighbour MLP only on the unmasked pairs (float32 inside).
+
+    Inputs as :func:`forward_numpy` with a (..., N, N) pair layout; returns float64 offsets (..., 5, 2).
+    """
+    p = params
+    dtype = p["q.weight"].dtype
+    lead = ego.shape[:-1]
+    e = ego.reshape(-1, ego.shape[-1]).astype(dtype)
+    e = _relu(_relu(e @ p["ego.0.weight"].T + p["ego.0.bias"]) @ p["ego.2.weight"].T + p["ego.2.bias"])
+    Q, M = e.shape[0], nmask.shape[-1]
+    m = nmask.reshape(Q, M)
+    qi, mi = np.nonzero(m)
+    pairs = neighbours.reshape(Q, M, -1)[qi, mi].astype(dtype)
+    n = _relu(pairs @ p["nb.0.weight"].T + p["nb.0.bias"])
+    n = _relu(n @ p["nb.2.weight"].T + p["nb.2.bias"])
+    d = HIDDEN // HEADS
+    q = (e @ p["q.weight"].T + p["q.bias"]).reshape(Q, HEADS, d)
+    k = (n @ p["k.weight"].T + p["k.bias"]).reshape(-1, HEADS, d)
+    v = (n @ p["v.weight"].T + p["v.bias"]).reshape(-1, HEADS, d)
+    scores = np.full((Q, HEADS, M), -np.inf, dtype=dtype)
+    scores[qi, :, mi] = np.einsum("phd,phd->ph", q[qi], k) / np.float32(math.sqrt(d))
+    top = scores.max(axis=-1, keepdims=True)
+    w = np.exp(scores - np.where(np.isfinite(top), top, 0.0))  # exp(-inf) = 0 for masked pairs
+    denom = w.sum(axis=-1, keepdims=True)
+    w = w / np.where(denom > 0, denom, 1.0)
+    vd = np.zeros((Q, M, HEADS, d), dtype=dtype)
+    vd[qi, mi] = v
+    att = np.einsum("qhm,qmhd->qhd", w, vd).reshape(Q, HIDDEN)
+    att = att @ p["o.weight"].T + p["o.bias"]
+    h = np.concatenate([e, att], axis=-1)
+    h = _relu(h @ p["dec.0.weight"].T + p["dec.0.bias"])
+    h = _relu(h @ p["dec.2.weight"].T + p["dec.2.bias"])
+    out = (h @ p["dec.4.weight"].T + p["dec.4.bias"]).astype(np.float64)
+    return cv + out.reshape(*lead, OBS, 2)
+
+
 class LearnedPredictor:
     """Numpy inference of the shipped weights (no torch); lazily loaded; batched over envs and humans.
 
@@ -165,13 +205,20 @@ class LearnedPredictor:
                 self._params = {k: data[k].astype(np.float64) for k in data.files if not k.startswith("meta")}
         return self._params
 
+    @property
+    def params32(self) -> dict[str, np.ndarray]:
+        """float32 copies (the fast inference path)."""
+        if getattr(self, "_params32", None) is None:
+            self._params32 = {k: v.astype(np.float32) for k, v in self.params.items()}
+        return self._params32
+
     def predict_batch(self, hist: np.ndarray, mask: np.ndarray) -> np.ndarray:
         hist = np.asarray(hist, dtype=np.float64)
         mask = np.asarray(mask, dtype=bool)
         if hist.ndim != 4 or hist.shape[-2:] != (OBS, 2) or mask.shape != hist.shape[:-1]:
             raise ValueError(f"hist must be (B, N, 5, 2) with mask (B, N, 5); got {hist.shape}, {mask.shape}")
         ego, nb, nmask, cv = build_inputs(hist, mask, self.dt)
-        offsets = forward_numpy(self.params, ego, nb, nmask, cv)
+        offsets = forward_sparse(self.params32, ego, nb, nmask, cv)
         current = pad_history(hist, mask)[..., -1, :]
         return current[..., None, :] + offsets
 

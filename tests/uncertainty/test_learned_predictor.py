@@ -100,3 +100,16 @@ def test_runs_without_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "OK" in out.stdout
+
+
+def test_sparse_inference_equals_dense_reference():
+    """The run-time path (neighbour MLP on unmasked pairs only, float32) equals the dense float64 forward."""
+    rng = np.random.default_rng(1)
+    pred = lp.LearnedPredictor()
+    hist = np.cumsum(rng.normal(0, 0.2, size=(4, 20, 5, 2)), axis=2) + rng.uniform(-6, 6, (4, 20, 1, 2))
+    mask = rng.random((4, 20, 5)) < 0.85
+    ego, nb, nmask, cv = lp.build_inputs(hist, mask)
+    assert nmask.any() and not nmask.all()
+    dense = lp.forward_numpy(pred.params, ego, nb, nmask, cv)
+    sparse = lp.forward_sparse(pred.params32, ego, nb, nmask, cv)
+    np.testing.assert_allclose(sparse, dense, atol=1e-5)
