@@ -164,16 +164,6 @@ def _uncertainty_pipeline(config: CrowdConfig, num_envs: int):
     )
 
 
-def _intrusion_kernel():
-    """The cost module's Numba kernel behind ``intrusion_cost`` (its wrapper's checks cost more than the
-    kernel at B = 1); None if unavailable, then the public function is used."""
-    try:
-        from crowdgrid.envs.cost import _intrusion
-    except ImportError:  # pragma: no cover
-        return None
-    return _intrusion
-
-
 def _intrusion_cost():
     try:
         from crowdgrid.envs.cost import intrusion_cost
@@ -442,19 +432,6 @@ def _cost(state: CrowdState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cfg = state.config
     B = state.num_envs
     kc = min(cfg.cost_predicted_steps, cfg.obs_steps)
-    kernel = _intrusion_kernel()
-    if kernel is not None:  # same computation as intrusion_cost(), without the argument checks
-        current = np.empty(B)
-        predicted = np.empty(B)
-        kernel(
-            state.robot_position, state.robot_radius, state.human_position, state.human_radius, state.visible,
-            state.predictions[:, :, :kc], state.conformal_radius[:, :, :kc], state.prediction_valid,
-            float(cfg.cost_comfort), current, predicted,
-        )  # fmt: skip
-        scale = cfg.cost_factor * cfg.dt
-        current *= scale
-        predicted *= scale
-        return np.maximum(current, predicted), current, predicted
     fn = _intrusion_cost()
     if fn is None:  # pragma: no cover
         z = np.zeros(B)
