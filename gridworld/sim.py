@@ -253,7 +253,7 @@ def _step_one(
             connect = True
     else:
         masked = True
-        if a < 4:
+        if a < 4 and not ints[b, ROBOT_CONNECTED]:  # a connected robot is held by the compound: no swap
             att_x, att_y = rx + DX[a], ry + DY[a]
     collided = False
 
@@ -295,15 +295,9 @@ def _step_one(
     elif phase == 1:
         field = tfield[b]
         _transport_field(walls, ints, b, field)
-        if field[hy, hx] >= 32767:
-            d = 4  # the goal is walled in by the compound itself (e.g. under the robot): lead anywhere free
-            for k in range(4):
-                tx, ty = hx + DX[k], hy + DY[k]
-                taken = (tx == bx and ty == by) or (tx == rx and ty == ry) or (tx == ox and ty == oy)
-                if _free(walls, tx, ty) and not taken:
-                    d = k
-                    break
-        elif field[hy, hx] == 0:
+        if field[hy, hx] == 0 or field[hy, hx] >= 32767:
+            # on the goal: step off it so the object follows onto it; goal walled in by the compound itself
+            # (e.g. under the robot): lead to any free cell first
             d = 4
             for k in range(4):
                 tx, ty = hx + DX[k], hy + DY[k]
@@ -329,10 +323,11 @@ def _step_one(
         else:
             wp = patrol_target(ox, oy, ints[b, WAYPOINT], waypoints)
             wx, wy = waypoints[wp, 0], waypoints[wp, 1]
-            if abs(wx - ox) + abs(wy - oy) == 1 and ((wx == hx and wy == hy) or (wx == rx and wy == ry)):
-                wp = (wp + 1) % waypoints.shape[
-                    0
-                ]  # ours: a waypoint taken by a walker next to it counts as reached
+            held = (wx == hx and wy == hy) or (wx == rx and wy == ry)
+            if (
+                held and abs(wx - ox) + abs(wy - oy) == 1
+            ):  # ours: a held waypoint next to it counts as reached
+                wp = (wp + 1) % waypoints.shape[0]
             ints[b, WAYPOINT] = wp
             ints[b, OBSTACLE_DECISIONS] += 1
             if _rand(rng, b) < params[P_O]:
