@@ -74,11 +74,16 @@ def test_strict_masks_raise_on_masked_action(make_env, sites):
         env.step({"robot_0": 2})
 
 
-def test_connected_robot_may_only_hold(make_env, sites):
+def test_connected_robot_may_only_hold(make_env, sites, cells):
     env = make_env(sites["transport"], task="transport")
     obs, reward, term, trunc, info = step(env, 4)
     assert not term
     np.testing.assert_array_equal(obs["action_mask"], [0, 0, 0, 0, 1])
+    before = cells(env)
+    obs, reward, term, trunc, info = step(env, 0)  # a move while connected: masked, the compound moves on
+    assert info["masked_move"] and not info["collision"] and info["cost"] == 0.0
+    assert reward == pytest.approx(-0.06, abs=1e-12)
+    assert cells(env)["object"] == before["human"]  # the chain advanced one cell
 
 
 BOXED_IN_SITE = """
