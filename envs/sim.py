@@ -416,10 +416,10 @@ def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: 
     if pipe is not None:
         t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
         pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
-        if K:
-            state.predictions[...] = pipe.predictions
-            state.conformal_radius[...] = pipe.radius
-        state.prediction_valid[...] = pipe.prediction_valid
+        if K:  # references, not copies (deepcopy keeps the aliasing with the pipeline's own state)
+            state.predictions = pipe.predictions
+            state.conformal_radius = pipe.radius
+        state.prediction_valid = pipe.prediction_valid
     else:  # fallback while the uncertainty module is missing: predictions = current position, radii 0
         if K:
             state.predictions[...] = state.human_position[:, :, None, :]
@@ -575,7 +575,8 @@ def step(
     urng = rngs[0] if uncertainty_rng is None else uncertainty_rng
     resetting = np.zeros(B, bool) if reset_envs is None else np.asarray(reset_envs, bool)
     stepping = ~resetting
-    if resetting.any():  # actions of envs being reset are ignored (they may be anything finite or not)
+    any_reset = bool(resetting.any())
+    if any_reset:  # actions of envs being reset are ignored (they may be anything finite or not)
         actions = np.array(actions, dtype=np.float64)
         if actions.shape == (B, 2):
             actions[resetting] = 0.0
@@ -615,8 +616,9 @@ def step(
     respawned = np.zeros((B, N), bool)
     # respawn candidates: per-human arrival (circle/square/dense), group centroids (groups: every env)
     candidates = stepping.copy() if cfg.groups else stepping & arrived
-    goal_step = bool(period) and bool(np.any(stepping & (state.step_count % period == 0)))
-    for b in np.flatnonzero(stepping if goal_step else candidates):
+    goal_step = bool(period) and bool((state.step_count % period == 0).any())
+    loop = stepping if goal_step else candidates
+    for b in np.flatnonzero(loop) if (goal_step or loop.any()) else ():
         if period and state.step_count[b] % period == 0:
             scenarios.change_goals(state, int(b), rngs[b])
             candidates[b] = True
@@ -625,7 +627,7 @@ def step(
     if state.uncertainty is not None and respawned.any():
         state.uncertainty.respawn(respawned)
     # auto-reset envs (their step above is discarded)
-    if resetting.any():
+    if any_reset:
         for b in np.flatnonzero(resetting):
             scenarios.reset_env(state, int(b), rngs[b])
         _reset_counters(state, resetting)
@@ -636,29 +638,32 @@ def step(
     cost, cost_current, cost_predicted = _cost(state)
     if cfg.reward == "crowdnavpp":
         reward = reward + _crowdnavpp_prediction_penalty(state)
+    if any_reset:
+        terminated &= stepping
+        truncated &= stepping
     done = terminated | truncated
     res = StepResult(
-        reward=np.where(stepping, reward, 0.0) if resetting.any() else reward,
-        terminated=terminated & stepping,
-        truncated=truncated & stepping,
-        event=np.where(stepping, event, EVENT_NONE).astype(np.int8) if resetting.any() else event,
+        reward=np.where(stepping, reward, 0.0) if any_reset else reward,
+        terminated=terminated,
+        truncated=truncated,
+        event=np.where(stepping, event, EVENT_NONE).astype(np.int8) if any_reset else event,
         cost=cost,
         cost_current=cost_current,
         cost_predicted=cost_predicted,
         min_distance=(
             np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf))
-            if resetting.any()
+            if any_reset
             else d_min
         ),
         respawned=respawned,
         was_reset=resetting,
     )
-    if resetting.any():
+    if any_reset:
         for arr in (res.cost, res.cost_current, res.cost_predicted):
             arr[resetting] = 0.0
     state.episode_return += res.reward
     state.episode_cost += res.cost
-    state.done = done & stepping
+    state.done = done
     if cfg.metrics and truth is not None:
         fmd = _itr_probe(state, truth)
         intr = stepping & ~done & (fmd < ITR_DISTANCE)
