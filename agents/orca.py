@@ -57,6 +57,7 @@ walks at its preferred velocity clipped to v_max. Rows with ``compute=False`` ar
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 
 import numba as nb
@@ -78,8 +79,14 @@ RVO_EPSILON = 1e-5
 RADIUS_MARGIN = 0.01
 """Added to every physical radius before the safety space [m] (CrowdNav: ``radius + 0.01 + safety_space``)."""
 
-PARALLEL_MIN_BATCH = 16
-"""Batches of at least this many envs use the ``prange`` kernel; smaller ones run serially."""
+PARALLEL_MIN_BATCH = int(os.environ.get("CROWDGRID_ORCA_PARALLEL_MIN_BATCH", "16"))
+"""Batches of at least this many envs use the ``prange`` kernel; smaller ones run serially.
+
+Set the environment variable ``CROWDGRID_ORCA_PARALLEL_MIN_BATCH`` (read at import) or assign this attribute
+to change it, e.g. a huge value to stay serial. On an oversubscribed machine Numba's default OpenMP threading
+layer spin-waits, and the ``prange`` kernel measured 2× *slower* than the serial one at B = 256 (2 shared
+cores); ``OMP_WAIT_POLICY=passive`` or ``NUMBA_THREADING_LAYER=workqueue`` remove that penalty
+(``bench/orca_kernel.py``)."""
 
 _FIELDS = (
     "position",
@@ -926,160 +933,56 @@ def _check_inputs(position, velocity, radius, pref_velocity, max_speed, neighbor
 
 
 @nb.njit(cache=True)
-def _solve_env(
-    b,
-    position,
-    velocity,
-    radius,
-    pref_velocity,
-    max_speed,
-    neighbor_dist,
-    max_neighbors,
-    compute,
-    perceived,
-    yields,
-    group,
-    params,
-    obstacle_geometry,
-    obstacle_links,
-    obstacle_tree,
-    out,
-):
-    """Unpack the packed parameters, allocate the work arrays and solve env ``b``."""
+def _solve_range(lo, hi, position, velocity, radius, pref_velocity, max_speed, neighbor_dist, max_neighbors,
+                 compute, perceived, yields, group, params, obstacle_geometry, obstacle_links, obstacle_tree,
+                 out):  # fmt: skip
+    """Solve envs lo..hi-1 with one set of work arrays (no allocation per env: NRT's atomic allocation
+    counters would otherwise serialise the ``prange`` threads)."""
     n_agents = position.shape[1]
     n_vert = obstacle_geometry.shape[0]
     n_nodes = obstacle_tree.shape[0]
-    n_lines_max = n_agents + n_vert + 1
-    lines = np.empty((8, n_lines_max), np.float64)
-    _orca_env(
-        b,
-        position,
-        velocity,
-        radius,
-        pref_velocity,
-        max_speed,
-        neighbor_dist,
-        max_neighbors,
-        compute,
-        perceived,
-        yields,
-        group,
-        params[0],
-        params[1],
-        params[2],
-        params[3],
-        params[4],
-        params[5],
-        obstacle_geometry[:, 0:2],
-        obstacle_geometry[:, 2:4],
-        obstacle_links[:, 0],
-        obstacle_links[:, 1],
-        obstacle_links[:, 2] != 0,
-        obstacle_tree[:, 0],
-        obstacle_tree[:, 1],
-        obstacle_tree[:, 2],
-        out,
-        np.empty(n_agents + 1, np.int64),
-        np.empty(n_agents + 1, np.float64),
-        np.empty(n_agents + 1, np.int64),
-        np.empty(n_vert + 1, np.int64),
-        np.empty(n_vert + 1, np.float64),
-        np.empty(2 * n_nodes + 2, np.int64),
-        np.empty(2 * n_nodes + 2, np.int64),
-        lines[0],
-        lines[1],
-        lines[2],
-        lines[3],
-        lines[4],
-        lines[5],
-        lines[6],
-        lines[7],
-    )
+    lines = np.empty((8, n_agents + n_vert + 1), np.float64)
+    nb_idx = np.empty(n_agents + 1, np.int64)
+    nb_d = np.empty(n_agents + 1, np.float64)
+    cand_j = np.empty(n_agents + 1, np.int64)
+    obst_idx = np.empty(n_vert + 1, np.int64)
+    obst_d = np.empty(n_vert + 1, np.float64)
+    stack_node = np.empty(2 * n_nodes + 2, np.int64)
+    stack_phase = np.empty(2 * n_nodes + 2, np.int64)
+    convex = obstacle_links[:, 2] != 0
+    for b in range(lo, hi):
+        _orca_env(b, position, velocity, radius, pref_velocity, max_speed, neighbor_dist, max_neighbors,
+                  compute,
+                  perceived, yields, group, params[0], params[1], params[2], params[3], params[4], params[5],
+                  obstacle_geometry[:, 0:2], obstacle_geometry[:, 2:4], obstacle_links[:, 0],
+                  obstacle_links[:, 1], convex, obstacle_tree[:, 0], obstacle_tree[:, 1], obstacle_tree[:, 2],
+                  out, nb_idx, nb_d, cand_j, obst_idx, obst_d, stack_node, stack_phase, lines[0], lines[1],
+                  lines[2], lines[3], lines[4], lines[5], lines[6], lines[7])  # fmt: skip
 
 
 @nb.njit(cache=True)
-def orca_kernel_serial(
-    position,
-    velocity,
-    radius,
-    pref_velocity,
-    max_speed,
-    neighbor_dist,
-    max_neighbors,
-    compute,
-    perceived,
-    yields,
-    group,
-    params,
-    obstacle_geometry,
-    obstacle_links,
-    obstacle_tree,
-    out,
-):
+def orca_kernel_serial(position, velocity, radius, pref_velocity, max_speed, neighbor_dist, max_neighbors,
+                       compute, perceived, yields, group, params, obstacle_geometry, obstacle_links,
+                       obstacle_tree, out):  # fmt: skip
     """Serial ORCA over B envs; callable from other Numba code (see :func:`orca_step_kernel`)."""
-    for b in range(position.shape[0]):
-        _solve_env(
-            b,
-            position,
-            velocity,
-            radius,
-            pref_velocity,
-            max_speed,
-            neighbor_dist,
-            max_neighbors,
-            compute,
-            perceived,
-            yields,
-            group,
-            params,
-            obstacle_geometry,
-            obstacle_links,
-            obstacle_tree,
-            out,
-        )
+    _solve_range(0, position.shape[0], position, velocity, radius, pref_velocity, max_speed, neighbor_dist,
+                 max_neighbors, compute, perceived, yields, group, params, obstacle_geometry, obstacle_links,
+                 obstacle_tree, out)  # fmt: skip
     return out
 
 
 @nb.njit(cache=True, parallel=True)
-def orca_kernel_parallel(
-    position,
-    velocity,
-    radius,
-    pref_velocity,
-    max_speed,
-    neighbor_dist,
-    max_neighbors,
-    compute,
-    perceived,
-    yields,
-    group,
-    params,
-    obstacle_geometry,
-    obstacle_links,
-    obstacle_tree,
-    out,
-):
-    """ORCA with ``prange`` over the B envs (see :func:`orca_step_kernel`)."""
-    for b in nb.prange(position.shape[0]):
-        _solve_env(
-            b,
-            position,
-            velocity,
-            radius,
-            pref_velocity,
-            max_speed,
-            neighbor_dist,
-            max_neighbors,
-            compute,
-            perceived,
-            yields,
-            group,
-            params,
-            obstacle_geometry,
-            obstacle_links,
-            obstacle_tree,
-            out,
-        )
+def orca_kernel_parallel(position, velocity, radius, pref_velocity, max_speed, neighbor_dist, max_neighbors,
+                         compute, perceived, yields, group, params, obstacle_geometry, obstacle_links,
+                         obstacle_tree, out):  # fmt: skip
+    """ORCA with ``prange`` over chunks of the B envs (see :func:`orca_step_kernel`)."""
+    n_env = position.shape[0]
+    n_chunks = min(n_env, 32)
+    for c in nb.prange(n_chunks):
+        _solve_range(c * n_env // n_chunks, (c + 1) * n_env // n_chunks, position, velocity, radius,
+                     pref_velocity, max_speed, neighbor_dist, max_neighbors, compute, perceived, yields,
+                     group,
+                     params, obstacle_geometry, obstacle_links, obstacle_tree, out)  # fmt: skip
     return out
 
 

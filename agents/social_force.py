@@ -39,6 +39,8 @@ has v_des = 0, and the HM potential uses b ≥ 10⁻⁶ m.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -243,15 +245,28 @@ def _as(x, dtype, shape, name):
     return a
 
 
-def _check_finite(name, a, active):
-    if not np.all(np.isfinite(a[active])):
-        raise ValueError(f"{name} has non-finite entries on active agents")
+@nb.njit(cache=True)
+def _bad_field(position, velocity, goal, radius, v_pref, compute, perceived):
+    """0-4: index into ("position", "velocity", "goal", "radius", "v_pref") of the first bad field, or -1."""
+    for b in range(position.shape[0]):
+        for i in range(position.shape[1]):
+            if not (compute[b, i] or perceived[b, i]):
+                continue
+            for k in range(2):
+                if not np.isfinite(position[b, i, k]):
+                    return 0
+                if not np.isfinite(velocity[b, i, k]):
+                    return 1
+                if not np.isfinite(goal[b, i, k]):
+                    return 2
+            if not (radius[b, i] >= 0.0 and np.isfinite(radius[b, i])):
+                return 3
+            if compute[b, i] and not (v_pref[b, i] >= 0.0 and np.isfinite(v_pref[b, i])):
+                return 4
+    return -1
 
 
-def _check_sf_params(A, B, KI):
-    for name, value in (("A", A), ("B", B), ("KI", KI)):
-        if not np.isfinite(value) or (name == "B" and value <= 0.0) or value < 0.0:
-            raise ValueError(f"{name} must be finite and {'> 0' if name == 'B' else '>= 0'}, got {value}")
+_FIELDS = ("position", "velocity", "goal", "radius", "v_pref")
 
 
 def _prepare(position, velocity, radius, goal, v_pref, compute, perceived, dt):
@@ -265,16 +280,18 @@ def _prepare(position, velocity, radius, goal, v_pref, compute, perceived, dt):
     v_pref = _as(v_pref, np.float64, s1, "v_pref")
     compute = _as(compute, np.bool_, s1, "compute")
     perceived = _as(perceived, np.bool_, s1, "perceived")
-    if not (np.isfinite(dt) and dt > 0.0):
+    if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be > 0 and finite, got {dt}")
-    active = compute | perceived
-    for name, a in (("position", position), ("velocity", velocity), ("goal", goal)):
-        _check_finite(name, a, active)
-    if np.any(~(radius[active] >= 0.0)):
-        raise ValueError("radius has negative or non-finite entries on active agents")
-    if np.any(~(v_pref[compute] >= 0.0)) or not np.all(np.isfinite(v_pref[compute])):
-        raise ValueError("v_pref has negative or non-finite entries on computed agents")
+    bad = _bad_field(position, velocity, goal, radius, v_pref, compute, perceived)
+    if bad >= 0:
+        raise ValueError(f"{_FIELDS[bad]} has non-finite or negative entries on active agents")
     return position, velocity, radius, goal, v_pref, compute, perceived
+
+
+def _check_sf_params(A, B, KI):
+    for name, value in (("A", A), ("B", B), ("KI", KI)):
+        if not math.isfinite(value) or (name == "B" and value <= 0.0) or value < 0.0:
+            raise ValueError(f"{name} must be finite and {'> 0' if name == 'B' else '>= 0'}, got {value}")
 
 
 def social_force_step(

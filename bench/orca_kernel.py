@@ -7,9 +7,12 @@ p ← p + v·dt, so all do the same work. Modes:
 
 * ``numba loop``: the serial kernel called from a Numba loop (pure kernel cost, no Python);
 * ``raw kernel``: ``orca_step_kernel`` called once per step from Python (no input checks);
-* ``orca_step``: the public, validating wrapper called once per step from Python;
+* ``orca_step``: the public, validating wrapper called once per step from Python, with the preferred
+  velocities computed in NumPy (what a Python env step does);
 * ``pyrvo do_step``: RVO2 (C++, float32) via pybind11, prefs set per agent from Python, then ``do_step``;
-* ``B=256``: the ``prange`` kernel over 256 worlds, in env-steps/s (worlds × steps / s).
+* ``B=256``: 256 worlds per call, serial kernel and ``prange`` kernel (what ``orca_step`` uses from
+  ``PARALLEL_MIN_BATCH`` envs on), in env-steps/s (worlds × steps / s). Each timed run starts from fresh
+  worlds, so the batched figures (fewer steps per run) cover more of the early, sparser phase.
 
 Each figure is the median of 5 warm runs. Run: ``.venv/bin/python bench/orca_kernel.py [--steps 2000]``.
 Single-env modes use one core; set ``NUMBA_NUM_THREADS`` to choose the threads of the batched mode.
@@ -31,7 +34,6 @@ from crowdgrid.agents.orca import (
     orca_kernel_serial,
     orca_params,
     orca_step,
-    orca_step_kernel,
 )
 from crowdgrid.agents.social_force import _NO_EXTRA, _sf_crowdnav, social_force_step
 
@@ -236,9 +238,9 @@ def bench_orca(steps: int, n: int, B: int = 1, parallel: bool = False):
         results["raw kernel"] = timed(raw_kernel, steps)
         results["orca_step"] = timed(wrapper, steps)
     else:
-        results[f"raw kernel B={B}"] = timed(raw_kernel, steps, scale=B)
-        results[f"orca_step B={B}"] = timed(wrapper, steps, scale=B)
-    assert orca_step_kernel is not None
+        results[f"{'prange' if parallel else 'serial'} kernel B={B}"] = timed(raw_kernel, steps, scale=B)
+        if parallel:
+            results[f"orca_step B={B}"] = timed(wrapper, steps, scale=B)
     return results
 
 
@@ -327,7 +329,9 @@ def main() -> None:
     rows.update(bench_orca(args.steps, n))
     rows.update(bench_pyrvo(args.steps, n))
     rows.update(bench_sf(args.steps, n))
-    rows.update(bench_orca(max(args.steps // 20, 20), n, B=args.batch, parallel=True))
+    batch_steps = max(args.steps // 20, 20)
+    rows.update(bench_orca(batch_steps, n, B=args.batch, parallel=False))
+    rows.update(bench_orca(batch_steps, n, B=args.batch, parallel=True))
     width = max(len(k) for k in rows)
     print(f"{'mode':<{width}}  {'wall clock':>12}  {'per CPU-s':>12}")
     for name, (wall, cpu) in rows.items():
