@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
 pyrvo = pytest.importorskip("pyrvo")
 
@@ -312,3 +313,66 @@ def test_dense_40_agents_parity_and_neighbour_sets():
     e = np.concatenate(errs)
     assert np.mean(e > 1e-4) <= 5e-4
     assert np.mean(same) == 1.0
+
+
+def _crowd_statistics(P, V, r, goal):
+    """Per-episode (independent) samples: mean speed, min pair edge distance, mean first-arrival step."""
+    E, T, n, _ = P.shape
+    speed = np.linalg.norm(V, axis=-1).mean(axis=(1, 2))
+    iu = np.triu_indices(n, 1)
+    edge = np.linalg.norm(P[:, :, :, None] - P[:, :, None], axis=-1) - (
+        r[:, None, :, None] + r[:, None, None, :]
+    )
+    min_distance = edge[:, :, iu[0], iu[1]].min(axis=(1, 2))
+    arrived = np.linalg.norm(P - goal[:, None], axis=-1) < r[:, None]
+    arrival = np.where(arrived.any(1), arrived.argmax(1), T).mean(1)
+    return speed, min_distance, arrival
+
+
+def test_crowd_statistics_match_pyrvo():
+    """§8.2: whole crowds simulated by RVO2 and by our kernel (independent circle-crossing draws, 20 agents,
+    100 steps) have the same distributions of per-episode mean speed, minimum edge distance and mean
+    goal-arrival time (two-sample KS, p > 0.01 each)."""
+    E, n, T = 60, 20, 100
+
+    def draw(seed):
+        rng = np.random.default_rng(seed)
+        theta = rng.uniform(0, 2 * np.pi, (E, n))
+        start = 6 * np.sqrt(2) * np.stack([np.cos(theta), np.sin(theta)], -1) + rng.uniform(-1, 1, (E, n, 2))
+        return start, rng.uniform(0.3, 0.5, (E, n)), rng.uniform(0.5, 1.5, (E, n)), rng.uniform(5, 10, (E, n))
+
+    def prefs(p, goal, r):
+        d = goal - p
+        dist = np.linalg.norm(d, axis=-1, keepdims=True)
+        return np.where(dist < r[..., None], 0.0, d / np.maximum(dist, 1e-12) * np.minimum(dist, 1.0))
+
+    start, r, vp, nd = draw(1)
+    P1, V1 = np.zeros((E, T, n, 2)), np.zeros((E, T, n, 2))
+    for e in range(E):
+        sim = pyrvo.RVOSimulator()
+        sim.set_time_step(DT)
+        for i in range(n):
+            sim.add_agent(tuple(start[e, i]), float(nd[e, i]), n - 1, TAU, TAU, float(r[e, i] + MARGIN),
+                          float(vp[e, i]), (0.0, 0.0))  # fmt: skip
+        for t in range(T):
+            p = np.array([sim.get_agent_position(i).to_tuple() for i in range(n)])
+            for i, u in enumerate(prefs(p, -start[e], r[e])):
+                sim.set_agent_pref_velocity(i, (float(u[0]), float(u[1])))
+            sim.do_step()
+            P1[e, t] = [sim.get_agent_position(i).to_tuple() for i in range(n)]
+            V1[e, t] = [sim.get_agent_velocity(i).to_tuple() for i in range(n)]
+    ref = _crowd_statistics(P1, V1, r, -start)
+
+    start, r, vp, nd = draw(2)
+    P2, V2 = np.zeros((E, T, n, 2)), np.zeros((E, T, n, 2))
+    p, v, one = start.copy(), np.zeros((E, n, 2)), np.ones((E, n), dtype=bool)
+    for t in range(T):
+        v = orca_step(p, v, r, prefs(p, -start, r), vp, nd, np.full((E, n), n - 1), one, one, one,
+                      np.full((E, n), -1), dt=DT)  # fmt: skip
+        p = p + DT * v
+        P2[:, t], V2[:, t] = p, v
+    ours = _crowd_statistics(P2, V2, r, -start)
+    for name, a, b in zip(("speed", "min distance", "arrival"), ref, ours):
+        pvalue = stats.ks_2samp(a, b).pvalue
+        print(f"{name}: KS p = {pvalue:.3f}")
+        assert pvalue > 0.01, name
