@@ -18,6 +18,7 @@ from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.observation import (
     _fill_observation,
     dict_space,
+    flat_observation,
     flat_space,
     obs_shapes,
     unflatten_obs,
@@ -282,8 +283,6 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
 
     # -- observations ----------------------------------------------------------------------------------
     def _observations(self) -> dict[str, Any]:
-        from crowdgrid.envs.observation import flat_observation
-
         flat = flat_observation(self._state)[0]
         out = {ROBOT: self._format(flat)}
         for i, agent in enumerate(self.human_agents):

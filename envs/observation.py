@@ -24,6 +24,7 @@ none yet) repeats its current relative position in the prediction slots with rad
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from gymnasium import spaces
@@ -55,15 +56,7 @@ OBS_KEYS: tuple[str, ...] = (
 
 def obs_shapes(config: CrowdConfig) -> dict[str, tuple[int, ...]]:
     """Shapes of the Dict observation's leaves (without a batch axis)."""
-    n, k = config.max_observed_humans, config.obs_steps
-    return {
-        "robot_node": (1, 7),
-        "temporal_edges": (1, 2),
-        "spatial_edges": (n, 2 * (k + 1)),
-        "conformity_scores": (n, k),
-        "visible_masks": (n,),
-        "detected_human_num": (1,),
-    }
+    return {key: shape for key, _, _, shape in _layout(config.max_observed_humans, config.obs_steps)}
 
 
 def _bounds(config: CrowdConfig) -> dict[str, tuple[float, float]]:
@@ -106,21 +99,34 @@ def flatten_obs(obs: dict[str, np.ndarray], config: CrowdConfig | None = None) -
     return np.concatenate(parts, axis=-1)
 
 
-def unflatten_obs(flat: np.ndarray, config: CrowdConfig | None = None) -> dict[str, np.ndarray]:
-    """Flat vector(s) (..., 10 + N_o(3K + 3)) → Dict observation (views into ``flat``)."""
-    config = CrowdConfig() if config is None else config
-    flat = np.asarray(flat)
-    shapes = obs_shapes(config)
-    if flat.shape[-1] != config.flat_size:
-        raise ValueError(f"flat observation must have {config.flat_size} values, got {flat.shape[-1]}")
-    lead = flat.shape[:-1]
-    out: dict[str, np.ndarray] = {}
-    i = 0
+@lru_cache(maxsize=64)
+def _layout(n_obs: int, k: int) -> tuple[tuple[str, int, int, tuple[int, ...]], ...]:
+    """(key, start, stop, shape) of each Dict leaf in the flat vector."""
+    shapes = {
+        "robot_node": (1, 7),
+        "temporal_edges": (1, 2),
+        "spatial_edges": (n_obs, 2 * (k + 1)),
+        "conformity_scores": (n_obs, k),
+        "visible_masks": (n_obs,),
+        "detected_human_num": (1,),
+    }
+    out, i = [], 0
     for key in OBS_KEYS:
         n = math.prod(shapes[key])
-        out[key] = flat[..., i : i + n].reshape(lead + shapes[key])
+        out.append((key, i, i + n, shapes[key]))
         i += n
-    return out
+    return tuple(out)
+
+
+def unflatten_obs(flat: np.ndarray, config: CrowdConfig | None = None) -> dict[str, np.ndarray]:
+    """Flat vector(s) (..., 10 + N_o(3K + 3)) → Dict observation (views into ``flat``)."""
+    n_obs, k = (20, 5) if config is None else (config.max_observed_humans, config.obs_steps)
+    flat = np.asarray(flat)
+    size = 10 + n_obs * (3 * k + 3)
+    if flat.shape[-1] != size:
+        raise ValueError(f"flat observation must have {size} values, got {flat.shape[-1]}")
+    lead = flat.shape[:-1]
+    return {key: flat[..., a:b].reshape(lead + shape) for key, a, b, shape in _layout(n_obs, k)}
 
 
 @njit(cache=True)

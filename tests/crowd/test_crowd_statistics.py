@@ -113,7 +113,7 @@ def test_groups_in_the_crowd_rarely_overlap_other_groups():
 @pytest.mark.xfail(
     strict=True,
     reason="known gap: in the 20-human groups preset, crossing groups jam at the centre; ORCA's LP3 then "
-    "overrides the formation velocity and the measured shares are ~0.5 (gaps <= 0.3 m) and ~0.87 "
+    "overrides the formation velocity and the measured shares are ~0.58 (gaps <= 0.3 m) and ~0.84 "
     "(within 1.5 m), below the spec §6.3 acceptance (0.90 / 0.99); 4-member lines with r = 0.5 m are "
     "already wider than 1.5 m by construction",
 )
