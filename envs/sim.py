@@ -238,15 +238,25 @@ def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pr
 
 
 @njit(cache=True)
-def _advance(position, velocity, new_velocity, goal, radius, step_count, potential, path_length, dt,
-             max_steps, danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
-             discomfort, reward, event, terminated, truncated, d_min, arrived):  # fmt: skip
+def _advance(position, velocity, new_velocity, goal, radius, step_count, potential, path_length, stepping,
+             dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
+             discomfort, period, groups):  # fmt: skip
     """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
 
-    ``arrived[b]``: some human of env b is within its radius of its goal (respawn candidate).
+    Returns (reward, event, terminated, truncated, d_min, goal_change, respawn_check), all (B,):
+    ``goal_change[b]``: a stepping env at a multiple of the goal-change period; ``respawn_check[b]``: a
+    stepping env where some human reached its goal (always for groups: their test is on centroids) or whose
+    goals change.
     """
     B, A = radius.shape
     N = A - 1
+    reward = np.empty(B)
+    event = np.empty(B, np.int8)
+    terminated = np.empty(B, np.bool_)
+    truncated = np.empty(B, np.bool_)
+    d_min = np.empty(B)
+    goal_change = np.zeros(B, np.bool_)
+    respawn_check = np.zeros(B, np.bool_)
     for b in range(B):
         rx0 = position[b, N, 0]
         ry0 = position[b, N, 1]
@@ -273,7 +283,9 @@ def _advance(position, velocity, new_velocity, goal, radius, step_count, potenti
             gy = goal[b, h, 1] - position[b, h, 1]
             if gx * gx + gy * gy < radius[b, h] * radius[b, h]:
                 arr = True
-        arrived[b] = arr
+        if stepping[b]:
+            goal_change[b] = period > 0 and step_count[b] % period == 0
+            respawn_check[b] = groups or arr or goal_change[b]
         d_min[b] = dmin
         gd = math.sqrt((rx - goal[b, N, 0]) ** 2 + (ry - goal[b, N, 1]) ** 2)
         collision = dmin < 0.0
@@ -294,6 +306,7 @@ def _advance(position, velocity, new_velocity, goal, radius, step_count, potenti
             reward[b] = potential_factor * (potential[b] - gd)
             potential[b] = gd
             event[b] = 2 if truncated[b] else 0
+    return reward, event, terminated, truncated, d_min, goal_change, respawn_check
 
 
 def human_velocities(
@@ -599,31 +612,18 @@ def step(
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
     # 3.-5. integrate, tests, reward (one Numba pass)
-    reward = np.empty(B)
-    event = np.empty(B, np.int8)
-    terminated = np.empty(B, bool)
-    truncated = np.empty(B, bool)
-    d_min = np.empty(B)
-    arrived = np.empty(B, bool)
-    _advance(
+    reward, event, terminated, truncated, d_min, goal_change, respawn_check = _advance(
         state.position, state.velocity, new_velocity, state.goal, state.radius, state.step_count,
-        state.potential, state.path_length, cfg.dt, cfg.max_steps, cfg.danger_distance, cfg.potential_factor,
-        cfg.collision_penalty, cfg.success_reward, cfg.reward == "crowdnavpp", cfg.discomfort_factor,
-        reward, event, terminated, truncated, d_min, arrived,
+        state.potential, state.path_length, stepping, cfg.dt, cfg.max_steps, cfg.danger_distance,
+        cfg.potential_factor, cfg.collision_penalty, cfg.success_reward, cfg.reward == "crowdnavpp",
+        cfg.discomfort_factor, cfg.goal_change_period, cfg.groups,
     )  # fmt: skip
     # 6. goal changes, then respawns (skipped for envs being reset)
-    period = cfg.goal_change_period
     respawned = np.zeros((B, N), bool)
-    # respawn candidates: per-human arrival (circle/square/dense), group centroids (groups: every env)
-    candidates = stepping.copy() if cfg.groups else stepping & arrived
-    goal_step = bool(period) and bool((state.step_count % period == 0).any())
-    loop = stepping if goal_step else candidates
-    for b in np.flatnonzero(loop) if (goal_step or loop.any()) else ():
-        if period and state.step_count[b] % period == 0:
+    for b in np.flatnonzero(respawn_check):
+        if goal_change[b]:
             scenarios.change_goals(state, int(b), rngs[b])
-            candidates[b] = True
-        if candidates[b]:
-            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+        respawned[b] = scenarios.respawn(state, int(b), rngs[b])
     if state.uncertainty is not None and respawned.any():
         state.uncertainty.respawn(respawned)
     # auto-reset envs (their step above is discarded)
