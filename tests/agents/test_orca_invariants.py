@@ -307,3 +307,13 @@ def test_bad_obstacles_raise():
         step(kw, obstacles=[np.zeros((1, 2))])
     with pytest.raises(ValueError, match="obstacles"):
         step(kw, obstacles=[np.array([(0, 0), (0, 0), (1, 1)], dtype=float)])
+
+
+@pytest.mark.parametrize(("B", "n"), [(0, 3), (2, 0), (1, 1)])
+def test_empty_batches_and_lone_agents(B, n):
+    kw = make(B, n, np.random.default_rng(0))
+    out = step(kw)
+    assert out.shape == (B, n, 2)
+    if B and n:  # a lone agent walks at its preferred velocity, clipped to v_max
+        pref, vmax = kw["pref_velocity"][0, 0], kw["max_speed"][0, 0]
+        np.testing.assert_allclose(out[0, 0], pref * min(1.0, vmax / np.linalg.norm(pref)), atol=1e-12)
