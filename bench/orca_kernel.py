@@ -86,7 +86,7 @@ def _integrate(position, velocity, new_velocity):
             position[b, i, 1] += DT * new_velocity[b, i, 1]
 
 
-@nb.njit(cache=True)
+@nb.njit  # not cached: Numba's cache would not notice changes to the kernels it calls
 def _orca_loop(
     steps,
     position,
@@ -128,7 +128,7 @@ def _orca_loop(
         _integrate(position, velocity, out)
 
 
-@nb.njit(cache=True)
+@nb.njit  # not cached: Numba's cache would not notice changes to the kernels it calls
 def _sf_loop(steps, position, velocity, goal, radius, v_pref, mask, extra):
     out = np.empty_like(position)
     for _ in range(steps):
