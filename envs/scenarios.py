@@ -43,66 +43,93 @@ def _clear(point: np.ndarray, others: np.ndarray, min_dist: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def _fits(x, y, h, others, position, goal, radius, clearance):  # pragma: no cover
+    """Redraw rule: (x, y) is at least r_h + r_j + clearance from every other agent j's position and goal."""
+    for j in others:
+        md = radius[h] + radius[j] + clearance
+        md2 = md * md
+        if (position[j, 0] - x) ** 2 + (position[j, 1] - y) ** 2 < md2:
+            return False
+        if (goal[j, 0] - x) ** 2 + (goal[j, 1] - y) ** 2 < md2:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo, v_hi,
+               d_lo, d_hi, rush_speed):  # pragma: no cover  # fmt: skip
+    """Numba twin of :func:`_draw_attributes` (same draws, same order) on one env's arrays."""
+    radius[h] = rng.uniform(r_lo, r_hi)
+    v_pref[h] = rng.uniform(v_lo, v_hi)
+    neighbor_dist[h] = rng.uniform(d_lo, d_hi)
+    if rushing[h]:
+        v_pref[h] = rush_speed
+    max_speed[h] = v_pref[h]
+    velocity[h, 0] = 0.0
+    velocity[h, 1] = 0.0
+
+
+@njit(cache=True)
+def _circle_start(
+    rng, h, others, position, goal, radius, R, noise_lo, clearance, max_tries
+):  # pragma: no cover
+    """Circle-crossing start R(cos θ, sin θ) + n and goal = −start for human h, redrawn until it fits the
+    agents ``others``. Returns False if no draw fitted (the last one is kept)."""
+    sx = 0.0
+    sy = 0.0
+    ok = False
+    for _ in range(max_tries):
+        theta = rng.uniform(0.0, 2.0 * math.pi)
+        nx = rng.uniform(noise_lo, noise_lo + 2.0)
+        ny = rng.uniform(noise_lo, noise_lo + 2.0)
+        sx = R * math.cos(theta) + nx
+        sy = R * math.sin(theta) + ny
+        ok = _fits(sx, sy, h, others, position, goal, radius, clearance)
+        if ok:
+            break
+    position[h, 0] = sx
+    position[h, 1] = sy
+    goal[h, 0] = -sx
+    goal[h, 1] = -sy
+    return ok
+
+
+@njit(cache=True)
+def _all_but(A, h):  # pragma: no cover
+    idx = np.arange(A)
+    return np.concatenate((idx[:h], idx[h + 1 :]))
+
+
+@njit(cache=True)
 def _circle_respawn_env(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
                         r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance, max_tries,
                         mask):  # pragma: no cover  # fmt: skip
-    """Circle-crossing respawn of one env's arrived humans (Numba; same draws as the Python samplers).
+    """Circle-crossing respawn of one env's arrived humans (new attributes, start and goal; v = 0).
 
     Arrays are one env's: (A, 2) / (A,) with the robot in the last slot. ``mask`` (N,) marks respawns.
     """
     A = radius.shape[0]
-    N = A - 1
-    for h in range(N):
+    for h in range(A - 1):
         gx = goal[h, 0] - position[h, 0]
         gy = goal[h, 1] - position[h, 1]
         if gx * gx + gy * gy >= radius[h] * radius[h]:
             continue
-        radius[h] = rng.uniform(r_lo, r_hi)
-        v_pref[h] = rng.uniform(v_lo, v_hi)
-        neighbor_dist[h] = rng.uniform(d_lo, d_hi)
-        if rushing[h]:
-            v_pref[h] = rush_speed
-        max_speed[h] = v_pref[h]
-        velocity[h, 0] = 0.0
-        velocity[h, 1] = 0.0
-        sx = 0.0
-        sy = 0.0
-        for _ in range(max_tries):
-            theta = rng.uniform(0.0, 2.0 * math.pi)
-            nx = rng.uniform(noise_lo, noise_lo + 2.0)
-            ny = rng.uniform(noise_lo, noise_lo + 2.0)
-            sx = R * math.cos(theta) + nx
-            sy = R * math.sin(theta) + ny
-            ok = True
-            for j in range(A):
-                if j == h:
-                    continue
-                md = radius[h] + radius[j] + clearance
-                md2 = md * md
-                if (position[j, 0] - sx) ** 2 + (position[j, 1] - sy) ** 2 < md2:
-                    ok = False
-                    break
-                if (goal[j, 0] - sx) ** 2 + (goal[j, 1] - sy) ** 2 < md2:
-                    ok = False
-                    break
-            if ok:
-                break
-        position[h, 0] = sx
-        position[h, 1] = sy
-        goal[h, 0] = -sx
-        goal[h, 1] = -sy
+        _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo,
+                   v_hi, d_lo, d_hi, rush_speed)  # fmt: skip
+        _circle_start(rng, h, _all_but(A, h), position, goal, radius, R, noise_lo, clearance, max_tries)
         mask[h] = True
 
 
 @njit(cache=True)
 def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R, clearance,
                             max_tries):  # pragma: no cover  # fmt: skip
-    """Periodic circle-crossing goal change of one env's humans (Numba; same draws as the Python sampler)."""
+    """Periodic circle-crossing goal change of one env's humans: w.p. ``prob`` a new goal
+    R(cos θ, sin θ) + v_pref·ξ, ξ ~ U(−noise, noise)², redrawn until it fits the other agents."""
     A = radius.shape[0]
-    N = A - 1
-    for h in range(N):
+    for h in range(A - 1):
         if rng.random() >= prob:
             continue
+        others = _all_but(A, h)
         gx = 0.0
         gy = 0.0
         for _ in range(max_tries):
@@ -111,19 +138,7 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
             x1 = rng.uniform(-noise, noise)
             gx = R * math.cos(theta) + v_pref[h] * x0
             gy = R * math.sin(theta) + v_pref[h] * x1
-            ok = True
-            for j in range(A):
-                if j == h:
-                    continue
-                md = radius[h] + radius[j] + clearance
-                md2 = md * md
-                if (position[j, 0] - gx) ** 2 + (position[j, 1] - gy) ** 2 < md2:
-                    ok = False
-                    break
-                if (goal[j, 0] - gx) ** 2 + (goal[j, 1] - gy) ** 2 < md2:
-                    ok = False
-                    break
-            if ok:
+            if _fits(gx, gy, h, others, position, goal, radius, clearance):
                 break
         goal[h, 0] = gx
         goal[h, 1] = gy
@@ -133,47 +148,19 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
 def _circle_spawn_all(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
                       r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance,
                       max_tries):  # pragma: no cover  # fmt: skip
-    """Reset-time circle crossing of one env: humans 0..N-1 placed in order after the robot (Numba port of
-    ``_draw_attributes`` + ``_spawn_circle``, same draws). Returns False if some start never fit."""
+    """Reset-time circle crossing of one env: humans 0..N-1 placed in order, each against the robot and the
+    humans placed before it. Returns False if some start never fitted."""
     A = radius.shape[0]
     N = A - 1
     all_ok = True
+    placed = np.empty(A, np.int64)
+    placed[0] = N
     for h in range(N):
-        radius[h] = rng.uniform(r_lo, r_hi)
-        v_pref[h] = rng.uniform(v_lo, v_hi)
-        neighbor_dist[h] = rng.uniform(d_lo, d_hi)
-        if rushing[h]:
-            v_pref[h] = rush_speed
-        max_speed[h] = v_pref[h]
-        velocity[h, 0] = 0.0
-        velocity[h, 1] = 0.0
-        sx = 0.0
-        sy = 0.0
-        ok = False
-        for _ in range(max_tries):
-            theta = rng.uniform(0.0, 2.0 * math.pi)
-            nx = rng.uniform(noise_lo, noise_lo + 2.0)
-            ny = rng.uniform(noise_lo, noise_lo + 2.0)
-            sx = R * math.cos(theta) + nx
-            sy = R * math.sin(theta) + ny
-            ok = True
-            for j in range(h + 1):
-                jj = N if j == h else j  # the robot, then the humans placed before h
-                md = radius[h] + radius[jj] + clearance
-                md2 = md * md
-                if (position[jj, 0] - sx) ** 2 + (position[jj, 1] - sy) ** 2 < md2:
-                    ok = False
-                    break
-                if (goal[jj, 0] - sx) ** 2 + (goal[jj, 1] - sy) ** 2 < md2:
-                    ok = False
-                    break
-            if ok:
-                break
+        _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo,
+                   v_hi, d_lo, d_hi, rush_speed)  # fmt: skip
+        ok = _circle_start(rng, h, placed[: h + 1], position, goal, radius, R, noise_lo, clearance, max_tries)
         all_ok = all_ok and ok
-        position[h, 0] = sx
-        position[h, 1] = sy
-        goal[h, 0] = -sx
-        goal[h, 1] = -sy
+        placed[h + 1] = h
     return all_ok
 
 
@@ -203,23 +190,6 @@ def _circle_point(cfg: CrowdConfig, rng: np.random.Generator) -> np.ndarray:
     return np.array(
         [cfg.circle_radius * math.cos(theta) + noise[0], cfg.circle_radius * math.sin(theta) + noise[1]]
     )
-
-
-def _spawn_circle(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
-    """Circle-crossing start/goal for human ``h``; returns False if the redraw rule never held."""
-    others = _others(state, b, np.array([h]), placed)
-    min_dist = state.radius[b, h] + state.radius[b, others] + state.config.spawn_clearance
-    pts = np.concatenate([state.position[b, others], state.goal[b, others]])
-    md = np.concatenate([min_dist, min_dist])
-    ok = False
-    for _ in range(_MAX_TRIES):
-        start = _circle_point(state.config, rng)
-        if _clear(start, pts, md):
-            ok = True
-            break
-    state.position[b, h] = start
-    state.goal[b, h] = -start
-    return ok
 
 
 def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
@@ -380,10 +350,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         return
     for h in range(N):
         _draw_attributes(state, b, h, rng)
-        if cfg.layout == "circle":
-            ok = _spawn_circle(state, b, h, rng, placed)
-            name = "num_humans"
-        elif cfg.layout == "square":
+        if cfg.layout == "square":
             ok = _square_start(state, b, h, rng, placed)
             placed[h] = True
             ok = _square_goal(state, b, h, rng, placed) and ok
@@ -491,10 +458,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
             _dense_waypoint(state, b, h, rng)
             continue
         _draw_attributes(state, b, h, rng)
-        if cfg.layout == "circle":
-            _spawn_circle(state, b, h, rng, placed)
-        else:
-            _square_start(state, b, h, rng, placed)
-            _square_goal(state, b, h, rng, placed)
+        _square_start(state, b, h, rng, placed)
+        _square_goal(state, b, h, rng, placed)
         mask[h] = True
     return mask

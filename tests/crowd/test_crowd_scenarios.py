@@ -107,9 +107,29 @@ def test_groups_spawn_in_formation():
         assert np.allclose(state.max_speed[0, m], 1.3 * min(1.0, state.v_pref[0, m].min()))
 
 
+def _reference_circle_start(state, b, h, rng, placed):
+    """Plain numpy statement of the circle-crossing spawn rule (spec §1.1): the Numba port's reference."""
+    cfg = state.config
+    others = np.flatnonzero(placed & (np.arange(placed.size) != h))
+    md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
+    lo = 0.0 if cfg.faithful else -1.0
+    ok = False
+    for _ in range(2000):
+        theta = rng.uniform(0.0, 2.0 * np.pi)
+        start = cfg.circle_radius * np.array([np.cos(theta), np.sin(theta)]) + rng.uniform(lo, lo + 2.0, 2)
+        d_pos = np.linalg.norm(state.position[b, others] - start, axis=1)
+        d_goal = np.linalg.norm(state.goal[b, others] - start, axis=1)
+        if np.all(d_pos >= md) and np.all(d_goal >= md):
+            ok = True
+            break
+    state.position[b, h] = start
+    state.goal[b, h] = -start
+    return ok
+
+
 def _python_circle_respawn(state, b, h, rng):
     sc._draw_attributes(state, b, h, rng)
-    sc._spawn_circle(state, b, h, rng, np.ones(state.num_humans + 1, bool))
+    _reference_circle_start(state, b, h, rng, np.ones(state.num_humans + 1, bool))
 
 
 def test_numba_circle_samplers_match_the_python_reference():
@@ -169,7 +189,7 @@ def test_numba_circle_reset_matches_the_python_reference():
     placed[20] = True
     for h in range(20):
         sc._draw_attributes(b, 0, h, r2)
-        assert sc._spawn_circle(b, 0, h, r2, placed)
+        assert _reference_circle_start(b, 0, h, r2, placed)
         placed[h] = True
     for f in ("position", "goal", "radius", "v_pref", "neighbor_dist", "max_speed", "velocity"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
