@@ -306,9 +306,8 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
 
         position, velocity, goal = take(s.position), take(s.velocity), take(s.goal)
         radius, v_pref = take(s.radius), take(s.v_pref)
-        rel = position[:, :N] - position[:, N:]
-        edge = np.sqrt((rel**2).sum(-1)) - radius[:, :N] - radius[:, N:]
-        visible = edge <= cfg.sensor_range
+        visible = np.empty((1, N), bool)
+        sim._visibility(position, radius, float(cfg.sensor_range), visible)
         K = cfg.obs_steps
         out = np.empty((1, cfg.flat_size))
         _fill_observation(
