@@ -7,7 +7,8 @@ Measures ``crowdgrid.envs.sim.step`` (the full env step minus the PettingZoo/Gym
 * CV + ACI, truth + DtACI, learned + DtACI;
 
 at B = 1 and B = 256, plus the pipeline and cost calls alone. Prints the median of 5 warm runs of
-``--steps`` steps each, env-steps/s and the ratio to the bare step (target: ≤ 1.5× for CV + DtACI + cost).
+``--steps`` steps each (variants interleaved round by round), env-steps/s and the ratio to the bare step
+(target: ≤ 1.5× for CV + DtACI + cost). The learned variant at B > 16 runs ``steps/20`` steps per round.
 
 Usage: ``python bench/uncertainty_overhead.py [--steps 400] [--batch 1 256]``
 """
@@ -40,20 +41,33 @@ def _policy(state) -> np.ndarray:
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
 
 
-def time_sim(cfg: CrowdConfig, B: int, steps: int, repeats: int = 5) -> float:
-    """Median seconds per batched step."""
+def make_runner(cfg: CrowdConfig, B: int):
+    """A warmed-up batched core and a function running ``n`` steps of it (returns seconds per step)."""
     state = sim.make_state(cfg, B)
     rngs = [np.random.default_rng(i) for i in range(B)]
     sim.reset(state, rngs)
-    for _ in range(20):  # warm-up (Numba compile, caches)
+    for _ in range(10):  # warm-up (Numba compile, caches)
         sim.step(state, _policy(state), rngs, reset_envs=state.done.copy())
-    runs = []
-    for _ in range(repeats):
+
+    def run(n: int) -> float:
         t0 = time.perf_counter()
-        for _ in range(steps):
+        for _ in range(n):
             sim.step(state, _policy(state), rngs, reset_envs=state.done.copy())
-        runs.append((time.perf_counter() - t0) / steps)
-    return float(np.median(runs))
+        return (time.perf_counter() - t0) / n
+
+    return run
+
+
+def time_variants(B: int, steps: int, variants: dict, repeats: int = 5) -> dict[str, float]:
+    """Median seconds per batched step of each variant; the variants are interleaved round by round so that
+    load drift on a shared machine hits them alike."""
+    runners = {name: make_runner(CrowdConfig.preset("default", **kw), B) for name, kw in variants.items()}
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, run in runners.items():
+            n = max(5, steps // 20) if variants[name]["predictor"] == "learned" and B > 16 else steps
+            times[name].append(run(n))
+    return {name: float(np.median(t)) for name, t in times.items()}
 
 
 def time_components(B: int, N: int, steps: int, repeats: int = 5) -> tuple[float, float]:
@@ -92,20 +106,17 @@ def main() -> None:
     rows = []
     for B in args.batch:
         steps = max(20, args.steps // 8) if B > 16 else args.steps
-        bare = None
-        for name, kw in VARIANTS.items():
-            if args.skip_learned and kw["predictor"] == "learned":
-                continue
-            cfg = CrowdConfig.preset("default", **kw)
-            sec = time_sim(cfg, B, steps)
-            bare = sec if bare is None else bare
+        variants = {
+            n: kw for n, kw in VARIANTS.items() if not (args.skip_learned and kw["predictor"] == "learned")
+        }
+        med = time_variants(B, steps, variants)
+        bare = med["bare (none/none)"]
+        obs, cost = time_components(B, 20, steps)
+        med["pipeline.observe (cv+dtaci) alone"] = obs
+        med["intrusion_cost alone"] = cost
+        for name, sec in med.items():
             rows.append({"B": B, "variant": name, "us/step": f"{sec * 1e6:.1f}",
                          "env-steps/s": f"{B / sec:,.0f}", "x bare": f"{sec / bare:.2f}"})  # fmt: skip
-        obs, cost = time_components(B, 20, steps)
-        rows.append({"B": B, "variant": "pipeline.observe (cv+dtaci) alone", "us/step": f"{obs * 1e6:.1f}",
-                     "env-steps/s": f"{B / obs:,.0f}", "x bare": f"{obs / bare:.2f}"})  # fmt: skip
-        rows.append({"B": B, "variant": "intrusion_cost alone", "us/step": f"{cost * 1e6:.1f}",
-                     "env-steps/s": f"{B / cost:,.0f}", "x bare": f"{cost / bare:.2f}"})  # fmt: skip
     print(format_table(rows))
 
 

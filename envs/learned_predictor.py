@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "DEFAULT_WEIGHTS",
@@ -135,6 +136,26 @@ def forward_numpy(
     return cv + out.reshape(*out.shape[:-1], OBS, 2)
 
 
+@njit(cache=True, fastmath=True)
+def _linear(x, weight, bias, relu):  # pragma: no cover - compiled
+    """x (n, i) @ weight.T (o, i) + bias, optionally ReLU'd; plain loops (no BLAS threads: OpenBLAS threading
+    on these small matrices is 10× slower on a loaded machine)."""
+    n, d_in = x.shape
+    d_out = weight.shape[0]
+    out = np.empty((n, d_out), dtype=x.dtype)
+    for r in range(n):
+        for o in range(d_out):
+            acc = bias[o]
+            for i in range(d_in):
+                acc += x[r, i] * weight[o, i]
+            out[r, o] = acc if (not relu or acc > 0) else 0.0
+    return out
+
+
+def _lin(x: np.ndarray, p: dict[str, np.ndarray], name: str, relu: bool) -> np.ndarray:
+    return _linear(np.ascontiguousarray(x), p[name + ".weight"], p[name + ".bias"], relu)
+
+
 def forward_sparse(
     params: dict[str, np.ndarray], ego: np.ndarray, neighbours: np.ndarray, nmask: np.ndarray, cv: np.ndarray
 ) -> np.ndarray:
@@ -146,17 +167,16 @@ def forward_sparse(
     dtype = p["q.weight"].dtype
     lead = ego.shape[:-1]
     e = ego.reshape(-1, ego.shape[-1]).astype(dtype)
-    e = _relu(_relu(e @ p["ego.0.weight"].T + p["ego.0.bias"]) @ p["ego.2.weight"].T + p["ego.2.bias"])
+    e = _lin(_lin(e, p, "ego.0", True), p, "ego.2", True)
     Q, M = e.shape[0], nmask.shape[-1]
     m = nmask.reshape(Q, M)
     qi, mi = np.nonzero(m)
     pairs = neighbours.reshape(Q, M, -1)[qi, mi].astype(dtype)
-    n = _relu(pairs @ p["nb.0.weight"].T + p["nb.0.bias"])
-    n = _relu(n @ p["nb.2.weight"].T + p["nb.2.bias"])
+    n = _lin(_lin(pairs, p, "nb.0", True), p, "nb.2", True)
     d = HIDDEN // HEADS
-    q = (e @ p["q.weight"].T + p["q.bias"]).reshape(Q, HEADS, d)
-    k = (n @ p["k.weight"].T + p["k.bias"]).reshape(-1, HEADS, d)
-    v = (n @ p["v.weight"].T + p["v.bias"]).reshape(-1, HEADS, d)
+    q = _lin(e, p, "q", False).reshape(Q, HEADS, d)
+    k = _lin(n, p, "k", False).reshape(-1, HEADS, d)
+    v = _lin(n, p, "v", False).reshape(-1, HEADS, d)
     scores = np.full((Q, HEADS, M), -np.inf, dtype=dtype)
     scores[qi, :, mi] = np.einsum("phd,phd->ph", q[qi], k) / np.float32(math.sqrt(d))
     top = scores.max(axis=-1, keepdims=True)
@@ -166,11 +186,10 @@ def forward_sparse(
     vd = np.zeros((Q, M, HEADS, d), dtype=dtype)
     vd[qi, mi] = v
     att = np.einsum("qhm,qmhd->qhd", w, vd).reshape(Q, HIDDEN)
-    att = att @ p["o.weight"].T + p["o.bias"]
+    att = _lin(att, p, "o", False)
     h = np.concatenate([e, att], axis=-1)
-    h = _relu(h @ p["dec.0.weight"].T + p["dec.0.bias"])
-    h = _relu(h @ p["dec.2.weight"].T + p["dec.2.bias"])
-    out = (h @ p["dec.4.weight"].T + p["dec.4.bias"]).astype(np.float64)
+    h = _lin(_lin(h, p, "dec.0", True), p, "dec.2", True)
+    out = _lin(h, p, "dec.4", False).astype(np.float64)
     return cv + out.reshape(*lead, OBS, 2)
 
 
