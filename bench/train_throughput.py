@@ -1,6 +1,6 @@
 """Training throughput of masked PPO on the grid world: env steps/s for B = 1, 8, 64, sampling and learning
-measured separately, our batched VectorEnv (``vector_entry_point``) side by side with Gymnasium's
-``SyncVectorEnv`` over B single envs (RLlib's default ``sync`` mode).
+measured separately (interleaved, best of ``--repeats``), our batched VectorEnv (``vector_entry_point``)
+side by side with Gymnasium's ``SyncVectorEnv`` over B single envs (RLlib's default ``sync`` mode).
 
 Sampling: ``SingleAgentEnvRunner.sample(num_timesteps=N)`` in this process (no Ray, as in training with
 ``num_env_runners=0``), after a warm-up call. Learning: ``Learner.update`` on those episodes with the
@@ -60,9 +60,10 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     preset = get_preset(args.preset)
     rows = []
-    for mode in ("vector_entry_point", "sync"):
-        for b in args.num_envs:
-            minibatch = min(preset.minibatch_size, args.steps)
+    for b in args.num_envs:
+        minibatch = min(preset.minibatch_size, args.steps)
+        cells = {}
+        for mode in ("vector_entry_point", "sync"):
             cfg = build_config(args.env_id, "ppo", preset.replace(num_envs_per_env_runner=b), seed=0)
             cfg = cfg.env_runners(gym_env_vectorize_mode=mode).training(
                 train_batch_size_per_learner=args.steps, minibatch_size=minibatch
@@ -70,12 +71,14 @@ def main() -> None:
             runner = SingleAgentEnvRunner(config=cfg)
             learner = cfg.build_learner(spaces=runner.get_spaces())
             runner.sample(num_timesteps=min(512, args.steps))  # warm-up (numba, torch)
-            sample_s, learn_s = float("inf"), float("inf")
-            for _ in range(args.repeats):
+            cells[mode] = [runner, learner, float("inf"), float("inf"), 0]
+        for _ in range(args.repeats):  # interleaved, best of: the machine is shared
+            for cell in cells.values():
+                runner, learner = cell[0], cell[1]
                 t0 = time.perf_counter()
                 episodes = runner.sample(num_timesteps=args.steps)
-                sample_s = min(sample_s, time.perf_counter() - t0)
-                n = sum(len(e) for e in episodes)
+                cell[2] = min(cell[2], time.perf_counter() - t0)
+                cell[4] = n = sum(len(e) for e in episodes)
                 t0 = time.perf_counter()
                 learner.update(
                     episodes=episodes,
@@ -83,7 +86,8 @@ def main() -> None:
                     num_epochs=preset.num_epochs,
                     minibatch_size=minibatch,
                 )
-                learn_s = min(learn_s, time.perf_counter() - t0)
+                cell[3] = min(cell[3], time.perf_counter() - t0)
+        for mode, (runner, _, sample_s, learn_s, n) in cells.items():
             runner.stop()
             s_rate, l_rate = n / sample_s, n / learn_s
             rows.append(

@@ -264,11 +264,11 @@ register_preset(
 register_preset(
     Preset(
         name="grid-lag",
-        description="PPO-Lagrangian on the obstacle site: cost = collisions, SGD λ",
-        model_config={"encoder": "mlp", "hidden": (128, 128), "activation": "tanh"},
+        description="PPO-Lagrangian on the obstacle site: cost = collisions, SGD λ (network/PPO as 'grid')",
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
         num_envs_per_env_runner=32,
         train_batch_size=4096,
-        minibatch_size=1024,
+        minibatch_size=512,
         lr=5e-4,
         checkpoint_every=25,
         lagrange={

@@ -87,3 +87,19 @@ def test_restored_checkpoint_evaluates_like_the_live_policy(ray_session, tmp_pat
     assert find_module_dir(path).name == "default_policy"
     restored = ModulePolicy.from_checkpoint(path)
     assert evaluate_policy(GRID, restored, seeds=(3,), episodes=8).records == live_res.records
+
+
+def test_multi_agent_mapping_trains_only_the_robot(ray_session):
+    from crowdgrid.policies.train import build_config, flatten_result
+
+    preset = get_preset("tiny").replace(env_config={"multi_agent": True, "expose_human": True})
+    config = build_config(GRID, "ppo-lag", preset, seed=0)
+    assert config.policies_to_train == ["robot"] or set(config.policies_to_train) == {"robot"}
+    algo = config.build_algo()
+    try:
+        result = algo.train()
+    finally:
+        algo.stop()
+    assert "robot" in result["learners"] and "scripted" not in result["learners"]
+    row = flatten_result(result)
+    assert math.isfinite(row["cvf_loss"]) and math.isfinite(row["lambda"])
