@@ -113,3 +113,29 @@ def test_sparse_inference_equals_dense_reference():
     dense = lp.forward_numpy(pred.params, ego, nb, nmask, cv)
     sparse = lp.forward_sparse(pred.params32, ego, nb, nmask, cv)
     np.testing.assert_allclose(sparse, dense, atol=1e-5)
+
+
+def test_train_predictor_command_tiny_run(tmp_path, capsys):
+    """``crowdgrid train-predictor`` end to end, tiny budget: writes loadable weights, prints ADE/FDE vs CV."""
+    pytest.importorskip("torch")
+    out = tmp_path / "w.npz"
+    argv = [
+        "--windows",
+        "3000",
+        "--ood-windows",
+        "1000",
+        "--epochs",
+        "1",
+        "--seed",
+        "3",
+        "--output",
+        str(out),
+    ]
+    assert lp.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "cv_ade" in printed and "social_force" in printed and "rushing" in printed
+    pred = lp.LearnedPredictor(weights=out)
+    y = pred.predict(np.cumsum(np.full((3, 5, 2), 0.1), axis=1), np.ones((3, 5), bool))
+    assert y.shape == (3, 5, 2) and np.all(np.isfinite(y))
+    with pytest.raises(ValueError, match="windows"):
+        lp.main(["--windows", "10", "--output", str(out)])
