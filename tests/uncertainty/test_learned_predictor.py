@@ -116,7 +116,7 @@ def test_sparse_inference_equals_dense_reference():
 
 
 def test_train_predictor_command_tiny_run(tmp_path, capsys):
-    """``crowdgrid train-predictor`` end to end, tiny budget: writes loadable weights, prints ADE/FDE vs CV."""
+    """``crowdgrid train-predictor`` end to end, tiny budget: loadable weights, ADE/FDE vs CV printed."""
     pytest.importorskip("torch")
     out = tmp_path / "w.npz"
     argv = [
