@@ -147,3 +147,33 @@ def test_parallel_env_cost_and_safety_wrappers():
     genv.reset(seed=1)
     out = genv.step(np.zeros(2, np.float32))
     assert len(out) == 6 and out[2] in (0.0, 1.0) and out[2] == float(out[5]["cost"] > 0)
+
+
+def test_observation_carries_predictions_and_radii_row_aligned():
+    """``spatial_edges`` holds p_h − p_r then p̂_{h,k} − p_r and ``conformity_scores`` r_{h,k}, for the visible
+    humans sorted by centre distance: both equal the pipeline's arrays."""
+    from crowdgrid.envs import crowd_nav_v0
+
+    env = crowd_nav_v0.parallel_env()
+    env.reset(seed=8)
+    rows = 0
+    for _ in range(12):
+        obs, *_ = env.step({"robot_0": np.array([0.3, 0.2], np.float32)})
+        if not env.agents:
+            break
+        s = env.core_state
+        pipe = s.uncertainty
+        rob = s.robot_position[0]
+        vis = np.flatnonzero(s.visible[0])
+        d = np.linalg.norm(s.human_position[0, vis] - rob, axis=1)
+        order = vis[np.lexsort((vis, d))][: obs["robot_0"]["conformity_scores"].shape[0]]
+        n = order.size
+        o = obs["robot_0"]
+        assert int(o["detected_human_num"][0]) == n
+        np.testing.assert_allclose(o["conformity_scores"][:n], pipe.radius[0, order], atol=1e-6)
+        assert np.all(o["conformity_scores"][n:] == 0.0)
+        edges = o["spatial_edges"][:n].reshape(n, K + 1, 2)
+        np.testing.assert_allclose(edges[:, 0], s.human_position[0, order] - rob, atol=1e-5)
+        np.testing.assert_allclose(edges[:, 1:], pipe.predictions[0, order] - rob, atol=1e-5)
+        rows += n
+    assert rows > 0
