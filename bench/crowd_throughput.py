@@ -36,18 +36,23 @@ import numpy as np
 ROBOT = "robot_0"
 
 
-def measure(step_block: Callable[[], int], runs: int, seconds: float) -> tuple[float, list[float]]:
-    """Median env-steps/s of ``runs`` runs; a run calls ``step_block`` (-> env-steps) for ≥ ``seconds``."""
-    rates = []
+def measure(step_block: Callable[[], int], runs: int, seconds: float) -> tuple[float, list[float], float]:
+    """Median env-steps/s of ``runs`` runs; a run calls ``step_block`` (-> env-steps) for ≥ ``seconds``.
+
+    Returns ``(median wall rate, wall rates, median rate per CPU-second of this process)``. On a shared,
+    oversubscribed machine the CPU-time rate is the steadier figure (it still sums all threads' CPU time).
+    """
+    rates, cpu_rates = [], []
     for _ in range(runs):
-        n, t0 = 0, time.perf_counter()
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
         while True:
             n += step_block()
             dt = time.perf_counter() - t0
             if dt >= seconds:
                 break
         rates.append(n / dt)
-    return statistics.median(rates), rates
+        cpu_rates.append(n / max(time.process_time() - c0, 1e-9))
+    return statistics.median(rates), rates, statistics.median(cpu_rates)
 
 
 def _to_goal(obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -56,7 +61,7 @@ def _to_goal(obs: dict[str, np.ndarray]) -> np.ndarray:
     return (d / max(float(np.hypot(*d)), 1e-9)).astype(np.float32)
 
 
-def bench_pettingzoo(runs: int, seconds: float, **config) -> tuple[float, list[float]]:
+def bench_pettingzoo(runs: int, seconds: float, **config) -> tuple[float, list[float], float]:
     from crowdgrid.envs import crowd_nav_v0
 
     env = crowd_nav_v0.parallel_env(**config)
@@ -76,7 +81,7 @@ def bench_pettingzoo(runs: int, seconds: float, **config) -> tuple[float, list[f
     return measure(block, runs, seconds)
 
 
-def bench_core(batch: int, runs: int, seconds: float) -> tuple[float, list[float]]:
+def bench_core(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float]:
     from crowdgrid.envs import sim
     from crowdgrid.envs.config import CrowdConfig
 
@@ -99,7 +104,7 @@ def bench_core(batch: int, runs: int, seconds: float) -> tuple[float, list[float
     return measure(block, runs, seconds)
 
 
-def bench_vector(batch: int, runs: int, seconds: float) -> tuple[float, list[float]] | None:
+def bench_vector(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float] | None:
     try:
         from crowdgrid.envs.vector import CrowdNavVectorEnv
     except ImportError:
@@ -147,7 +152,9 @@ max_radius: 0.5
 """
 
 
-def bench_navground(runs: int, seconds: float, scenario: str = "cross") -> tuple[float, list[float]] | str:
+def bench_navground(
+    runs: int, seconds: float, scenario: str = "cross"
+) -> tuple[float, list[float], float] | str:
     try:
         from navground import sim as ngsim
         from navground.learning import ControlActionConfig, DefaultObservationConfig
@@ -206,15 +213,17 @@ def main(argv: list[str] | None = None) -> None:
     print(f"median of {args.runs} warm runs, each >= {args.seconds} s\n")
 
     results: dict[str, float] = {}
+    cpu_results: dict[str, float] = {}
 
     def report(name: str, res) -> None:
         if isinstance(res, str) or res is None:
             print(f"{name:24s} {res or 'skipped: not available'}")
             return
-        med, rates = res
+        med, rates, cpu = res
         results[name] = med
+        cpu_results[name] = cpu
         spread = f"[{min(rates):,.0f} – {max(rates):,.0f}]"
-        print(f"{name:24s} {med:12,.0f} env-steps/s  {spread}")
+        print(f"{name:24s} {med:12,.0f} env-steps/s wall {spread:22s} {cpu:12,.0f} per CPU-s")
 
     report("pettingzoo (single)", bench_pettingzoo(args.runs, args.seconds))
     report("pettingzoo+metrics", bench_pettingzoo(args.runs, args.seconds, metrics=True))
@@ -235,7 +244,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  pettingzoo single env: {pz:,.0f} steps/s (target >= 20,000: {ok})")
     if pz is not None and ng:
         r = pz / ng
-        print(f"  pettingzoo / navground_learning = {r:.2f}x (target >= 4x: {'met' if r >= 4 else 'MISSED'})")
+        ok = "met" if r >= 4 else "MISSED"
+        print(f"  pettingzoo / navground_learning = {r:.2f}x wall (target >= 4x: {ok})")
+        rc = cpu_results["pettingzoo (single)"] / cpu_results["navground_learning"]
+        print(f"  pettingzoo / navground_learning = {rc:.2f}x per CPU-second")
     big = results.get(f"core B={max(args.batches)}")
     if big is not None:
         ok = "met" if big >= 200_000 else "MISSED"
