@@ -177,3 +177,22 @@ def test_observation_carries_predictions_and_radii_row_aligned():
         np.testing.assert_allclose(edges[:, 1:], pipe.predictions[0, order] - rob, atol=1e-5)
         rows += n
     assert rows > 0
+
+
+def test_same_seed_same_radii():
+    """DtACI's sampled expert draws come from the env's seeded generator: same seed → identical radii."""
+    from crowdgrid.envs import crowd_nav_v0
+
+    runs = []
+    for _ in range(2):
+        env = crowd_nav_v0.parallel_env()
+        env.reset(seed=21)
+        out = []
+        for _ in range(25):
+            obs, *_ = env.step({"robot_0": np.array([0.5, -0.1], np.float32)})
+            if not env.agents:
+                break
+            out.append(obs["robot_0"]["conformity_scores"].copy())
+        runs.append(np.array(out))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.any(runs[0] > 0)
