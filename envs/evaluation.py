@@ -105,6 +105,8 @@ class EvaluationResult:
     """Wall-clock seconds of the evaluation."""
     env_steps: int = 0
     """Env steps taken."""
+    nominal_density: float = math.nan
+    """``N / 64 m²`` for the ``dense`` layout (spec §5 reports it next to ρ̄), NaN otherwise [p/m²]."""
 
     @property
     def summary(self) -> dict[str, Estimate]:
@@ -151,6 +153,16 @@ def _env_timing(env: Any) -> tuple[float, float]:
         if cfg is not None and hasattr(cfg, "dt") and hasattr(cfg, "max_steps"):
             return float(cfg.dt), float(cfg.max_steps) * float(cfg.dt)
     raise ValueError("env exposes no config with dt and max_steps (expected a crowdgrid crowd env)")
+
+
+def _nominal_density(env: Any) -> float:
+    from crowdgrid.envs.config import DENSE_AREA
+
+    for obj in (env, getattr(env, "unwrapped", None)):
+        cfg = getattr(obj, "config", None)
+        if cfg is not None and getattr(cfg, "layout", None) == "dense":
+            return float(cfg.num_humans) / DENSE_AREA
+    return math.nan
 
 
 def _policy_label(policy: Any) -> str:
@@ -272,4 +284,5 @@ def evaluate(
         config=dict(config),
         wall_time=wall,
         env_steps=steps_total,
+        nominal_density=_nominal_density(the_env),
     )

@@ -112,3 +112,18 @@ def test_human_window_is_lazy():
     assert not window.is_open
     window.close()  # closing an unopened window is a no-op
     assert not window.is_open
+
+
+def test_human_window_shows_frames_headless():
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    window = HumanWindow(fps=1000.0)
+    frame = render_frame(_view(), size=48)
+    window.show(frame)
+    assert window.is_open
+    window.show(render_frame(_view(robot_position=np.array([1.0, 1.0])), size=48))  # reuses the window
+    np.testing.assert_array_equal(
+        window._image.get_array(), render_frame(_view(robot_position=np.array([1.0, 1.0])), size=48)
+    )
+    window.close()
+    assert not window.is_open
