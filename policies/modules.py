@@ -169,6 +169,9 @@ class RandomMaskedModule(TorchRLModule):
 
     def setup(self) -> None:
         self._n = int(self.action_space.n)
+        # RLlib 2.60's learners build an Adam for every module of the MultiRLModule, and torch's Adam
+        # rejects an empty parameter list: one unused placeholder parameter (never receives a gradient).
+        self._placeholder = nn.Parameter(torch.zeros(1), requires_grad=True)
 
     def _forward(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
         mask = batch[Columns.OBS]["action_mask"].float().reshape(-1, self._n)

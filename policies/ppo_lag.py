@@ -222,7 +222,7 @@ class PPOLagLearner(PPOTorchLearner):
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         module = self._module[module_id]
         inner = module.unwrapped() if hasattr(module, "unwrapped") else module
-        if not hasattr(inner, "cost_critic_parameters"):
+        if not hasattr(inner, "cost_critic_parameters") or not any(True for _ in inner.parameters()):
             return super().configure_optimizers_for_module(module_id, config)
         cost_ids = {id(p) for p in inner.cost_critic_parameters()}
         params = self.get_parameters(module)
