@@ -107,9 +107,16 @@ def build_config(
     preset = get_preset(preset) if isinstance(preset, str) else preset
     register_rllib()
     env_cfg = {**preset.env_config, **dict(env_config or {})}
-    config = (
-        ppo_lag_config(**preset.lagrange) if algo == "ppo-lag" else PPOConfig().callbacks(EpisodeCostCallback)
-    )
+    if algo == "ppo-lag":
+        config = ppo_lag_config(**preset.lagrange)
+    else:  # the settings only size the callback's episode window for PPO (same curves as PPO-Lag)
+        from crowdgrid.policies.lagrange import lagrange_settings
+
+        config = (
+            PPOConfig()
+            .callbacks(EpisodeCostCallback)
+            .learners(learner_config_dict=lagrange_settings(preset.lagrange))
+        )
     module_class = _resolve_class(preset.module)
     robot_spec = RLModuleSpec(module_class=module_class, model_config=dict(preset.model_config))
     multi_agent = bool(env_cfg.get("multi_agent"))
