@@ -5,6 +5,7 @@ The class docstring below is the env's spec page.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -17,11 +18,11 @@ from crowdgrid.envs import sim
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.observation import (
     _fill_observation,
+    _layout,
     dict_space,
     flat_observation,
     flat_space,
     obs_shapes,
-    unflatten_obs,
 )
 
 __all__ = ["ROBOT", "CrowdNavParallelEnv", "make_config", "zero_info"]
@@ -150,6 +151,8 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         self.possible_agents = [ROBOT, *self.human_agents]
         self.agents: list[str] = []
         self._obs_space = flat_space(cfg) if cfg.obs_mode == "flat" else dict_space(cfg)
+        self._flat_obs = cfg.obs_mode == "flat"
+        self._obs_layout = _layout(cfg.max_observed_humans, cfg.obs_steps)  # (key, start, stop, shape)
         self._act_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
@@ -223,7 +226,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         action = _as_action(actions[ROBOT], ROBOT)
         res = sim.step(
             self._state,
-            action[None],
+            action.reshape(1, 2),
             [self.np_random],
             human_actions=human_actions,
             uncertainty_rng=self._uncertainty_rng,
@@ -234,12 +237,13 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         terminated = bool(res.terminated[0])
         truncated = bool(res.truncated[0])
         event = sim.EVENTS[res.event[0]]
+        min_distance = float(res.min_distance[0])
         info: dict[str, Any] = {
             "cost": float(res.cost[0]),
             "cost_current": float(res.cost_current[0]),
             "cost_predicted": float(res.cost_predicted[0]),
             "event": event,
-            "min_distance": float(res.min_distance[0]) if np.isfinite(res.min_distance[0]) else 0.0,
+            "min_distance": min_distance if math.isfinite(min_distance) else 0.0,
         }
         if self._recorder is not None:
             truth = res.truth[0]
@@ -271,8 +275,12 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             rewards.update(self._human_rewards(res))
             for a in self.human_agents:
                 infos[a] = {"cost": 0.0, "cost_current": 0.0, "cost_predicted": 0.0, "event": event}
-        terminations = dict.fromkeys(self.agents, terminated)
-        truncations = dict.fromkeys(self.agents, truncated)
+        if self.human_agents:
+            terminations = dict.fromkeys(self.agents, terminated)
+            truncations = dict.fromkeys(self.agents, truncated)
+        else:
+            terminations = {ROBOT: terminated}
+            truncations = {ROBOT: truncated}
         if terminated or truncated:
             self.agents = []
         if self.render_mode is not None:
@@ -290,9 +298,10 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         return out
 
     def _format(self, flat: np.ndarray) -> Any:
-        if self.config.obs_mode == "flat":
+        if self._flat_obs:
             return flat
-        return unflatten_obs(flat, self.config)  # views of a fresh array: nothing aliases later steps
+        # views of a fresh array: nothing aliases later steps
+        return {key: flat[a:b].reshape(shape) for key, a, b, shape in self._obs_layout}
 
     def _human_flat(self, i: int) -> np.ndarray:
         """Observation of human ``i`` in the robot's layout: ego = human i, others = other humans + robot."""
@@ -417,7 +426,7 @@ def _as_action(action: Any, agent: str) -> np.ndarray:
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (2,):
         raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
-    if not np.isfinite(a).all():
+    if not (math.isfinite(a[0]) and math.isfinite(a[1])):
         raise ValueError(f"action of {agent} must be finite, got {a.tolist()}")
     return a
 

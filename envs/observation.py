@@ -125,6 +125,8 @@ def unflatten_obs(flat: np.ndarray, config: CrowdConfig | None = None) -> dict[s
     size = 10 + n_obs * (3 * k + 3)
     if flat.shape[-1] != size:
         raise ValueError(f"flat observation must have {size} values, got {flat.shape[-1]}")
+    if flat.ndim == 1:
+        return {key: flat[a:b].reshape(shape) for key, a, b, shape in _layout(n_obs, k)}
     lead = flat.shape[:-1]
     return {key: flat[..., a:b].reshape(lead + shape) for key, a, b, shape in _layout(n_obs, k)}
 
@@ -200,9 +202,12 @@ def _fill_observation(
 
 
 def flat_observation(state: CrowdState) -> np.ndarray:
-    """(B, 10 + N_o(3K + 3)) float32 flat observations of the current state (layout: observation.py)."""
+    """(B, 10 + N_o(3K + 3)) float32 flat observations of the current state (layout: observation.py).
+
+    The kernel computes in float64 and stores float32 (round to nearest, as ``astype(np.float32)``).
+    """
     cfg = state.config
-    out = np.empty((state.num_envs, cfg.flat_size), np.float64)
+    out = np.empty((state.num_envs, cfg.flat_size), np.float32)
     _fill_observation(
         state.position,
         state.velocity,
@@ -217,4 +222,4 @@ def flat_observation(state: CrowdState) -> np.ndarray:
         cfg.padding_value,
         out,
     )
-    return out.astype(np.float32)
+    return out

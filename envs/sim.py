@@ -238,15 +238,16 @@ def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pr
 
 
 @njit(cache=True)
-def _advance(position, velocity, new_velocity, goal, radius, step_count, potential, path_length, stepping,
-             dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
-             discomfort, period, groups):  # fmt: skip
+def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential, path_length,
+             stepping, dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward,
+             crowdnavpp, discomfort, period, groups):  # fmt: skip
     """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
 
-    Returns (reward, event, terminated, truncated, d_min, goal_change, respawn_check), all (B,):
-    ``goal_change[b]``: a stepping env at a multiple of the goal-change period; ``respawn_check[b]``: a
-    stepping env where some human reached its goal (always for groups: their test is on centroids) or whose
-    goals change.
+    ``new_velocity`` (B, A, 2) are the human velocities; the robot's (slot N) is ``robot_action`` (B, 2).
+    Returns (reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check): the first
+    seven (B,): ``goal_change[b]``: a stepping env at a multiple of the goal-change period;
+    ``respawn_check[b]``: a stepping env where some human reached its goal (always for groups: their test is
+    on centroids) or whose goals change; ``n_check`` = number of such envs.
     """
     B, A = radius.shape
     N = A - 1
@@ -257,9 +258,12 @@ def _advance(position, velocity, new_velocity, goal, radius, step_count, potenti
     d_min = np.empty(B)
     goal_change = np.zeros(B, np.bool_)
     respawn_check = np.zeros(B, np.bool_)
+    n_check = 0
     for b in range(B):
         rx0 = position[b, N, 0]
         ry0 = position[b, N, 1]
+        new_velocity[b, N, 0] = robot_action[b, 0]
+        new_velocity[b, N, 1] = robot_action[b, 1]
         for a in range(A):
             velocity[b, a, 0] = new_velocity[b, a, 0]
             velocity[b, a, 1] = new_velocity[b, a, 1]
@@ -286,6 +290,8 @@ def _advance(position, velocity, new_velocity, goal, radius, step_count, potenti
         if stepping[b]:
             goal_change[b] = period > 0 and step_count[b] % period == 0
             respawn_check[b] = groups or arr or goal_change[b]
+            if respawn_check[b]:
+                n_check += 1
         d_min[b] = dmin
         gd = math.sqrt((rx - goal[b, N, 0]) ** 2 + (ry - goal[b, N, 1]) ** 2)
         collision = dmin < 0.0
@@ -306,7 +312,7 @@ def _advance(position, velocity, new_velocity, goal, radius, step_count, potenti
             reward[b] = potential_factor * (potential[b] - gd)
             potential[b] = gd
             event[b] = 2 if truncated[b] else 0
-    return reward, event, terminated, truncated, d_min, goal_change, respawn_check
+    return reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check
 
 
 def human_velocities(
@@ -422,10 +428,11 @@ def _visibility(position, radius, sensor_range, out):  # pragma: no cover
 def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: bool) -> np.ndarray | None:
     """Step 7: visibility, predictions + conformal radii. Returns the ground-truth rollout if computed."""
     cfg = state.config
-    _visibility(state.position, state.radius, float(cfg.sensor_range), state.visible)
+    plan = _plan(cfg)
+    _visibility(state.position, state.radius, plan.sensor_range, state.visible)
     truth = rollout_truth(state, max(cfg.predict_steps, ITR_STEPS)) if need_truth else None
     pipe = state.uncertainty
-    K = cfg.obs_steps
+    K = plan.obs_steps
     if pipe is not None:
         t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
         pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
@@ -441,10 +448,39 @@ def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: 
     return truth
 
 
-def _cost(state: CrowdState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _intrusion_kernel():
+    """The cost module's Numba kernel (``_intrusion``) for the hot path, or None (use intrusion_cost)."""
+    try:
+        from crowdgrid.envs.cost import _intrusion
+    except ImportError:  # pragma: no cover - renamed/removed: fall back to intrusion_cost
+        return None
+    return _intrusion
+
+
+_COST_KERNEL: list = []
+
+
+def _cost(state: CrowdState, plan: _Plan | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 7 cost: ``intrusion_cost`` of the post-step state (its kernel directly: the state's arrays are
+    well-typed by construction, so the argument checks and contiguous copies are skipped)."""
     cfg = state.config
+    if plan is None:
+        plan = _plan(cfg)
     B = state.num_envs
-    kc = min(cfg.cost_predicted_steps, cfg.obs_steps)
+    kc = plan.cost_steps
+    if not _COST_KERNEL:
+        _COST_KERNEL.append(_intrusion_kernel())
+    kernel = _COST_KERNEL[0]
+    if kernel is not None and plan.cost_factor >= 0 and plan.dt > 0 and plan.cost_comfort >= 0:
+        current = np.empty(B)
+        predicted = np.empty(B)
+        position, radius = state.position, state.radius
+        kernel(position[:, -1], radius[:, -1], position[:, :-1], radius[:, :-1], state.visible,
+               state.predictions[:, :, :kc], state.conformal_radius[:, :, :kc], state.prediction_valid,
+               plan.cost_comfort, current, predicted)  # fmt: skip
+        cost_current = current * plan.cost_scale
+        cost_predicted = predicted * plan.cost_scale
+        return np.maximum(cost_current, cost_predicted), cost_current, cost_predicted
     fn = _intrusion_cost()
     if fn is None:  # pragma: no cover
         z = np.zeros(B)
@@ -560,6 +596,72 @@ def refresh(state: CrowdState, uncertainty_rng: np.random.Generator) -> None:
     _sense(state, uncertainty_rng, False)
 
 
+@dataclass(slots=True, frozen=True)
+class _Plan:
+    """Per-config constants of :func:`step`, resolved once (config properties and imports cost per call)."""
+
+    orca: bool  # ORCA without groups: preferred velocities + the kernel called directly
+    orca_fn: object
+    cap: float  # preferred-speed cap [m/s] (<= 0: none)
+    rushing_speed: float
+    sensor_range: float
+    dt: float
+    max_steps: int
+    danger_distance: float
+    potential_factor: float
+    collision_penalty: float
+    success_reward: float
+    crowdnavpp: bool
+    discomfort: float
+    period: int
+    groups: bool
+    need_truth: bool
+    num_human_agents: int
+    obs_steps: int
+    cost_steps: int
+    cost_comfort: float
+    cost_scale: float  # factor·dt
+    cost_factor: float
+
+
+_PLANS: dict[int, _Plan] = {}
+
+
+def _plan(config: CrowdConfig) -> _Plan:
+    entry = _PLANS.get(id(config))
+    if entry is not None and entry[0] is config:
+        return entry[1]
+    cap = config.human_pref_speed_cap
+    plan = _Plan(
+        orca=config.human_model == "orca" and not config.groups,
+        orca_fn=_orca_call(config) if config.human_model == "orca" else None,
+        cap=-1.0 if cap is None else float(cap),
+        rushing_speed=float(config.rushing_speed),
+        sensor_range=float(config.sensor_range),
+        dt=float(config.dt),
+        max_steps=int(config.max_steps),
+        danger_distance=float(config.danger_distance),
+        potential_factor=float(config.potential_factor),
+        collision_penalty=float(config.collision_penalty),
+        success_reward=float(config.success_reward),
+        crowdnavpp=config.reward == "crowdnavpp",
+        discomfort=float(config.discomfort_factor),
+        period=int(config.goal_change_period),
+        groups=bool(config.groups),
+        need_truth=bool(config.metrics or config.predictor == "truth"),
+        num_human_agents=int(config.num_human_agents),
+        obs_steps=int(config.obs_steps),
+        cost_steps=min(config.cost_predicted_steps, config.obs_steps),
+        cost_comfort=float(config.cost_comfort),
+        cost_scale=float(config.cost_factor) * float(config.dt),
+        cost_factor=float(config.cost_factor),
+    )
+    if len(_PLANS) > 64:  # bounded: sweeps create many configs
+        _PLANS.clear()
+    _PLANS[id(config)] = (config, plan)
+    return plan
+
+
 def step(
     state: CrowdState,
     actions: np.ndarray,
@@ -582,23 +684,37 @@ def step(
         uncertainty_rng: generator of the shared uncertainty pipeline (default ``rngs[0]``).
     """
     cfg = state.config
-    B, N = state.num_envs, state.num_humans
+    plan = _plan(cfg)
+    position = state.position
+    B, A = state.radius.shape
+    N = A - 1
     if len(rngs) != B:
         raise ValueError(f"need one generator per env: got {len(rngs)} for {B} envs")
     urng = rngs[0] if uncertainty_rng is None else uncertainty_rng
-    resetting = np.zeros(B, bool) if reset_envs is None else np.asarray(reset_envs, bool)
-    stepping = ~resetting
-    any_reset = bool(resetting.any())
+    any_reset = False
+    if reset_envs is not None:
+        resetting = np.asarray(reset_envs, bool)
+        any_reset = bool(resetting.any())
     if any_reset:  # actions of envs being reset are ignored (they may be anything finite or not)
+        stepping = ~resetting
         actions = np.array(actions, dtype=np.float64)
         if actions.shape == (B, 2):
             actions[resetting] = 0.0
+    else:
+        stepping = np.ones(B, bool)
     # 1. action
     action = clip_actions(actions, state.robot_v_pref)
     # 2. human velocities from the state at t
-    new_velocity = _state_velocities(state)
-    new_velocity[:, -1] = action
-    k = cfg.num_human_agents
+    if plan.orca:
+        pref = np.empty_like(position)
+        _pref_velocity(position, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed, pref)
+        new_velocity = plan.orca_fn(
+            position, state.velocity, state.radius, pref, state.max_speed, state.neighbor_dist,
+            state.max_neighbors, state.compute, state.perceived, ~state.rushing, state.group,
+        )  # fmt: skip
+    else:
+        new_velocity = _state_velocities(state)
+    k = plan.num_human_agents
     if k:
         if human_actions is None:
             raise ValueError(f"human_actions of shape {(B, k, 2)} is required with num_human_agents={k}")
@@ -611,21 +727,22 @@ def step(
         vp = state.v_pref[:, :k]
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
-    # 3.-5. integrate, tests, reward (one Numba pass)
-    reward, event, terminated, truncated, d_min, goal_change, respawn_check = _advance(
-        state.position, state.velocity, new_velocity, state.goal, state.radius, state.step_count,
-        state.potential, state.path_length, stepping, cfg.dt, cfg.max_steps, cfg.danger_distance,
-        cfg.potential_factor, cfg.collision_penalty, cfg.success_reward, cfg.reward == "crowdnavpp",
-        cfg.discomfort_factor, cfg.goal_change_period, cfg.groups,
+    # 3.-5. integrate, tests, reward (one Numba pass; it also sets the robot's new velocity to the action)
+    reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check = _advance(
+        position, state.velocity, new_velocity, action, state.goal, state.radius, state.step_count,
+        state.potential, state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance,
+        plan.potential_factor, plan.collision_penalty, plan.success_reward, plan.crowdnavpp,
+        plan.discomfort, plan.period, plan.groups,
     )  # fmt: skip
     # 6. goal changes, then respawns (skipped for envs being reset)
     respawned = np.zeros((B, N), bool)
-    for b in np.flatnonzero(respawn_check):
-        if goal_change[b]:
-            scenarios.change_goals(state, int(b), rngs[b])
-        respawned[b] = scenarios.respawn(state, int(b), rngs[b])
-    if state.uncertainty is not None and respawned.any():
-        state.uncertainty.respawn(respawned)
+    if n_check:
+        for b in np.flatnonzero(respawn_check):
+            if goal_change[b]:
+                scenarios.change_goals(state, int(b), rngs[b])
+            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+        if state.uncertainty is not None and respawned.any():
+            state.uncertainty.respawn(respawned)
     # auto-reset envs (their step above is discarded)
     if any_reset:
         for b in np.flatnonzero(resetting):
@@ -634,39 +751,38 @@ def step(
         if state.uncertainty is not None:
             state.uncertainty.reset(urng, resetting)
     # 7. sense, predict, DtACI, cost, probes
-    truth = _sense(state, urng, cfg.metrics or cfg.predictor == "truth")
-    cost, cost_current, cost_predicted = _cost(state)
-    if cfg.reward == "crowdnavpp":
+    truth = _sense(state, urng, plan.need_truth)
+    cost, cost_current, cost_predicted = _cost(state, plan)
+    if plan.crowdnavpp:
         reward = reward + _crowdnavpp_prediction_penalty(state)
     if any_reset:
         terminated &= stepping
         truncated &= stepping
-    done = terminated | truncated
+        reward = np.where(stepping, reward, 0.0)
+        event = np.where(stepping, event, EVENT_NONE).astype(np.int8)
+        d_min = np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf))
+        for arr in (cost, cost_current, cost_predicted):
+            arr[resetting] = 0.0
+    else:
+        resetting = np.zeros(B, bool)
     res = StepResult(
-        reward=np.where(stepping, reward, 0.0) if any_reset else reward,
+        reward=reward,
         terminated=terminated,
         truncated=truncated,
-        event=np.where(stepping, event, EVENT_NONE).astype(np.int8) if any_reset else event,
+        event=event,
         cost=cost,
         cost_current=cost_current,
         cost_predicted=cost_predicted,
-        min_distance=(
-            np.where(stepping, d_min, _edge_distance(state).min(axis=1, initial=np.inf))
-            if any_reset
-            else d_min
-        ),
+        min_distance=d_min,
         respawned=respawned,
         was_reset=resetting,
     )
-    if any_reset:
-        for arr in (res.cost, res.cost_current, res.cost_predicted):
-            arr[resetting] = 0.0
-    state.episode_return += res.reward
-    state.episode_cost += res.cost
-    state.done = done
-    if cfg.metrics and truth is not None:
+    state.episode_return += reward
+    state.episode_cost += cost
+    state.done = terminated | truncated
+    if truth is not None and cfg.metrics:
         fmd = _itr_probe(state, truth)
-        intr = stepping & ~done & (fmd < ITR_DISTANCE)
+        intr = stepping & ~state.done & (fmd < ITR_DISTANCE)
         state.intrusion_steps += intr
         state.intrusion_dist_sum += np.where(intr, fmd, 0.0)
         res.truth = truth[:, :, :ITR_STEPS]
