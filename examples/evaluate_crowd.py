@@ -49,6 +49,96 @@ PAPER = {
 PAPER_COLUMNS = ("SR", "CR", "TR", "NT", "PL", "ITR", "SD")
 
 
+def batched_records(
+    module_dir: Path,
+    env_id: str,
+    episodes: int,
+    num_envs: int = 50,
+    seed: int = 0,
+    env_config: dict | None = None,
+) -> list:
+    """Greedy episodes of an RLModule on the batched core (``num_envs`` envs, one module forward per step).
+
+    Same metrics as the harness (:class:`crowdgrid.envs.metrics.EpisodeRecord` → ``summarize``): outcome,
+    NT, PL and, from the core's ``metrics=True`` ITR probe (min_{h,k} ‖p_r − p^GT_{h,k}‖ on every non-final
+    step), ITR and SD. Sub-env i is seeded with ``seed + i`` and runs ``episodes / num_envs`` consecutive
+    episodes (auto-reset draws from its own generator), so the episode set is fixed but differs from the
+    harness's seed schedule. IGP density/unsafe are not computed (NaN / collision only).
+    """
+    import numpy as np
+    import torch
+    from gymnasium.utils import seeding
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from crowdgrid.envs import sim
+    from crowdgrid.envs.env import make_config
+    from crowdgrid.envs.metrics import EpisodeRecord
+    from crowdgrid.envs.observation import flat_observation, unflatten_obs
+    from crowdgrid.envs.registry import get_spec
+
+    if episodes % num_envs:
+        raise ValueError(f"episodes ({episodes}) must be a multiple of num_envs ({num_envs})")
+    module = RLModule.from_checkpoint(str(Path(module_dir).resolve()))
+    module.eval()
+    cfg = make_config(None, **{**get_spec(env_id).kwargs, **dict(env_config or {}), "metrics": True})
+    state = sim.make_state(cfg, num_envs)
+    rngs = [seeding.np_random(seed + i)[0] for i in range(num_envs)]
+    urng = np.random.default_rng([seed, 2])
+    sim.reset(state, rngs, uncertainty_rng=urng)
+    h = torch.zeros(num_envs, module.gru_hidden)
+    quota = episodes // num_envs
+    count = np.zeros(num_envs, int)
+    intr: list[list[float]] = [[] for _ in range(num_envs)]
+    reset_next = np.zeros(num_envs, bool)
+    records = []
+    while count.min() < quota:
+        obs = unflatten_obs(flat_observation(state), cfg)
+        with torch.no_grad():
+            out = module.forward_inference(
+                {
+                    Columns.OBS: {k: torch.as_tensor(v[:, None]) for k, v in obs.items()},
+                    Columns.STATE_IN: {"h": h},
+                }
+            )
+        actions = out[Columns.ACTION_DIST_INPUTS][:, 0, :2].double().numpy()  # deterministic: the mean
+        h = out[Columns.STATE_OUT]["h"]
+        res = sim.step(state, actions, rngs, reset_envs=reset_next, uncertainty_rng=urng)
+        h[torch.as_tensor(reset_next)] = 0.0  # reset envs now show their first observation
+        done = res.terminated | res.truncated
+        fmd = res.future_min_distance
+        for i in range(num_envs):
+            if reset_next[i]:
+                intr[i] = []
+                continue
+            if not done[i]:
+                if fmd is not None and fmd[i] < 0.6:
+                    intr[i].append(float(fmd[i]))
+                continue
+            if count[i] < quota:
+                outcome = sim.EVENTS[res.event[i]]
+                records.append(
+                    EpisodeRecord(
+                        outcome=outcome if outcome in ("success", "collision") else "timeout",
+                        steps=int(state.step_count[i]),
+                        dt=cfg.dt,
+                        time_limit=cfg.max_steps * cfg.dt,
+                        path_length=float(state.path_length[i]),
+                        intrusion_steps=len(intr[i]),
+                        intrusion_distances=tuple(intr[i]),
+                        itr_available=fmd is not None,
+                        density=math.nan,
+                        unsafe=outcome == "collision",
+                        seed=seed + i,
+                        episode_return=float(state.episode_return[i]),
+                        episode_cost=float(state.episode_cost[i]),
+                    )
+                )
+                count[i] += 1
+        reset_next = done.copy()
+    return records
+
+
 def plot_curves(run_root: Path, path: Path) -> Path | None:
     """2×2 learning curves (return, success, cost, λ vs env steps) of every ``<run_root>/*/metrics.csv``."""
     import matplotlib
@@ -76,7 +166,9 @@ def plot_curves(run_root: Path, path: Path) -> Path | None:
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("crowdgrid/CrowdNav-v0, seed 0 (smoothed over the last 100 episodes)")
+    fig.suptitle(
+        "crowdgrid/CrowdNav-v0, seed 0 (RLlib running means: return over 100 episodes, success, cost over 32)"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
@@ -92,6 +184,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--curves", default=None, help="directory of training runs (*/metrics.csv)")
     parser.add_argument("--output", default="runs/crowd/eval")
+    parser.add_argument(
+        "--batched", type=int, default=0, metavar="B",
+        help="evaluate module checkpoints on the batched core with B envs (baselines still use the harness)",
+    )  # fmt: skip
     args = parser.parse_args()
 
     from crowdgrid.envs.stats import format_table
@@ -101,18 +197,39 @@ def main() -> None:
     if args.curves:
         png = plot_curves(Path(args.curves), out / "learning_curves.png")
         print(f"learning curves: {png}")
-    results = []
+    results, rows = [], []
     for env_id in args.envs:
         for spec in args.policies:
             t0 = time.perf_counter()
-            name, policy = load_policy(spec, env_id)
-            res = evaluate_policy(env_id, policy, args.seeds, args.episodes, name=name)
-            results.append(res)
-            sr = res.summary.get("SR")
-            print(f"{env_id:30s} {name:26s} SR {sr} ({time.perf_counter() - t0:.0f} s)", flush=True)
-            write_results(results, out)  # keep partial results if interrupted
-    md = write_results(results, out)
-    print(md.read_text())
+            if args.batched and (spec.startswith("pretrained:") or Path(spec).exists()):
+                from crowdgrid.envs.metrics import summarize
+                from crowdgrid.policies.evaluate import find_module_dir
+                from crowdgrid.policies.pretrained import info, is_pretrained, resolve
+
+                mdir = resolve(spec) if is_pretrained(spec) else find_module_dir(spec)
+                env_config = info(spec).get("env_config", {}) if is_pretrained(spec) else {}
+                recs = batched_records(mdir, env_id, args.episodes, args.batched, args.seeds[0], env_config)
+                summary, name, mode = summarize(recs), spec, f"batched B={args.batched}"
+            else:
+                name, policy = load_policy(spec, env_id)
+                res = evaluate_policy(env_id, policy, args.seeds, args.episodes, name=name)
+                results.append(res)
+                summary, mode = res.summary, "harness"
+            keep = ("SR", "CR", "TR", "NT", "PL", "ITR", "SD", "return", "cost")
+            metrics = {k: summary[k] for k in keep if k in summary}
+            label = ENVS.get(env_id, env_id)
+            rows.append(
+                {"setting": label, "policy": name, "eval": mode, "episodes": summary["SR"].n, **metrics}
+            )
+            print(
+                f"{env_id:30s} {name:26s} SR {summary['SR']} ({time.perf_counter() - t0:.0f} s)", flush=True
+            )
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "evaluation.md").write_text(format_table(rows, "markdown"))  # partial results survive
+            (out / "evaluation.csv").write_text(format_table(rows, "csv"))
+    if results:
+        write_results(results, out, stem="harness")
+    print((out / "evaluation.md").read_text())
     paper_rows = [
         {"setting": setting, "method": method, **dict(zip(PAPER_COLUMNS, values))}
         for setting, methods in PAPER.items()

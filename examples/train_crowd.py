@@ -50,10 +50,16 @@ def main() -> None:
     parser.add_argument("--output", default="runs/crowd")
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument(
+        "--init-from", default=None,
+        help="runs root of an earlier call: continue each preset from <dir>/<preset>/module (weights; λ from "
+        "its metrics.csv; curves continue its step count). Optimiser state is not carried over.",
+    )  # fmt: skip
     args = parser.parse_args()
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 
     import torch
+    from ray.rllib.core import DEFAULT_MODULE_ID
 
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
     from crowdgrid.policies.presets import get_preset, save_preset
@@ -77,14 +83,41 @@ def main() -> None:
         save_preset(preset, out / "preset.yaml")
         (out / "command.txt").write_text(
             f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
-            f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}\n"
+            f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}"
+            + (f" --init-from {args.init_from}" if args.init_from else "")
+            + "\n"
             f"algo={algo_name} env={args.env_id}\n"
         )
+        prev_rows: list[dict] = []
+        if args.init_from:
+            prev = Path(args.init_from) / name
+            prev_rows = list(csv.DictReader((prev / "metrics.csv").open()))
+            lam = prev_rows[-1].get("lambda", "nan")
+            if preset.lagrange and lam not in ("", "nan"):
+                preset = preset.replace(lagrange={**preset.lagrange, "lambda_init": float(lam)})
         algorithm = build_config(args.env_id, algo_name, preset, seed=args.seed).build_algo()
+        offset = {"iteration": 0.0, "timesteps": 0.0}
+        if args.init_from:
+            from ray.rllib.core.rl_module.rl_module import RLModule
+
+            weights = RLModule.from_checkpoint(str((prev / "module").resolve())).get_state()
+            algorithm.learner_group.foreach_learner(
+                lambda learner, w=weights: learner.module[DEFAULT_MODULE_ID].set_state(w)
+            )
+            algorithm.env_runner_group.sync_weights(
+                from_worker_or_learner_group=algorithm.learner_group, inference_only=True
+            )
+            offset = {k: float(prev_rows[-1][k]) for k in offset}
+            (out / "command.txt").write_text(
+                (prev / "command.txt").read_text() + (out / "command.txt").read_text()
+            )
         fh = (out / "metrics.csv").open("w", newline="")
         writer = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
         writer.writeheader()
-        runs[name] = {"algo": algorithm, "out": out, "fh": fh, "writer": writer, "steps": 0.0, "it": 0}
+        for row in prev_rows:
+            writer.writerow(row)
+        runs[name] = {"algo": algorithm, "out": out, "fh": fh, "writer": writer, "steps": 0.0, "it": 0,
+                      "offset": offset}  # fmt: skip
 
     def save(run: dict) -> None:
         module = run["algo"].get_module()
@@ -107,6 +140,8 @@ def main() -> None:
                 run = runs[name]
                 row = flatten_result(run["algo"].train())
                 run["steps"], run["it"] = row["timesteps"], run["it"] + 1
+                for key, value in run["offset"].items():
+                    row[key] += value
                 run["writer"].writerow(row)
                 run["fh"].flush()
                 print(f"[{name:10s} {time.time() - t0:7.0f}s] {format_progress(row)}", flush=True)

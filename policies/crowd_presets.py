@@ -25,9 +25,11 @@ grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
 
 * B = 64 sub-envs × 30-step fragments = 1,920 env steps per iteration (half the seed's 3,840;
   ``max_seq_len`` 31 = fragment + RLlib's bootstrap row, so each fragment is one training sequence);
-* 3 epochs × 2 minibatches of 960 steps (32 sequences): 6 SGD steps per 1,920 steps against the seed's 80,
-  i.e. ~13× fewer gradient steps per sample (on two cores the learner, not the env, is the bottleneck) —
-  hence lr 3e-4 (10 × the seed's) and clip 0.1 (seed 0.08);
+* 4 epochs × 8 minibatches of 240 steps (8 sequences): 32 SGD steps per 1,920 steps against the seed's 80
+  (5 epochs × 32 minibatches of 120 per 3,840) — hence lr 2.5e-4 (the seed's 3e-5 is tuned for 5,208
+  updates × 160 SGD steps) and clip 0.1 (seed 0.08). A first run with 3 epochs × 2 minibatches of 960
+  (6 SGD steps per iteration) did not move the return in 100k steps: the number of gradient steps, not the
+  number of samples, is what two CPU cores limit;
 * a smaller module than the class defaults for the same reason (embeddings 32, GRU 64, heads 64: 54,404
   parameters with radii, 9,409 of them the cost critic);
 * entropy 0, value coefficient 0.5, grad norm 0.5, γ 0.99, GAE λ 0.95 as in the seed; RLlib's value-error
@@ -105,9 +107,9 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         num_env_runners=0,
         num_envs_per_env_runner=NUM_ENVS,
         train_batch_size=NUM_ENVS * FRAGMENT,
-        minibatch_size=NUM_ENVS * FRAGMENT // 2,
-        num_epochs=3,
-        lr=3e-4,
+        minibatch_size=NUM_ENVS * FRAGMENT // 8,
+        num_epochs=4,
+        lr=2.5e-4,
         gamma=0.99,
         lambda_=0.95,
         clip_param=0.1,
