@@ -26,6 +26,7 @@ uncertainty pipeline (one object for the batch) draws from ``uncertainty_rng`` (
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,17 +100,29 @@ def _kernel(name: str):
 
 _ORCA_FAST: dict[int, tuple[CrowdConfig, object]] = {}
 
+ORCA_PRANGE = os.environ.get("CROWDGRID_SIM_PRANGE", "0") == "1"
+"""Whether :func:`step` may use the ``prange`` ORCA kernel (from ``agents.orca.PARALLEL_MIN_BATCH`` envs on).
+
+Off by default: the env steps every batch with the serial kernel. On the shared 2-core machine (Numba's
+default ``omp`` threading layer, load 8-15) the ``prange`` kernel made the B = 256 core step 2x slower in
+wall-clock *and* CPU time than the serial one (25-29k vs 6-15k env-steps/s wall; 48k vs 25k per CPU-second);
+with ``NUMBA_THREADING_LAYER=workqueue`` the two were level. RLlib env runners are separate processes, so
+threads inside each env only oversubscribe. Set ``CROWDGRID_SIM_PRANGE=1`` (read at import) or assign this
+attribute to opt in on an idle multi-core machine.
+"""
+
 
 def _orca_call(config: CrowdConfig):
     """ORCA with input validation skipped (the env's arrays are finite and well-typed by construction).
 
-    Uses ``orca_step_kernel`` with cached parameters when the agents module provides it, else ``orca_step``.
+    Uses the serial ORCA kernel (``orca_step_kernel``, i.e. ``prange`` from ``PARALLEL_MIN_BATCH`` envs on, if
+    :data:`ORCA_PRANGE`) with cached parameters when the agents module provides it, else ``orca_step``.
     """
     entry = _ORCA_FAST.get(id(config))
     if entry is not None and entry[0] is config:
         return entry[1]
     try:
-        from crowdgrid.agents.orca import orca_params, orca_step_kernel, prepare_obstacles
+        from crowdgrid.agents.orca import orca_kernel_serial, orca_params, orca_step_kernel, prepare_obstacles
     except ImportError:
         orca = _kernel("orca")
 
@@ -134,7 +147,8 @@ def _orca_call(config: CrowdConfig):
         def fn(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
                yields, group):  # fmt: skip
             out = np.empty_like(position)
-            return orca_step_kernel(
+            kernel = orca_step_kernel if ORCA_PRANGE else orca_kernel_serial
+            return kernel(
                 position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
                 yields, group, params, geometry, links, tree, out,
             )  # fmt: skip

@@ -1,0 +1,202 @@
+"""Crowd-env hot path: wall-clock *and* CPU-time throughput, serial vs ``prange`` ORCA, per-part costs.
+
+Companion of ``bench/crowd_throughput.py`` (which has the navground_learning comparison). On a shared,
+loaded machine wall-clock figures mostly measure the other jobs, so every figure here is printed twice:
+env-steps per wall-clock second and per CPU-second of this process (``time.process_time``, all threads).
+The load average is printed before and after.
+
+Modes (default scenario: 1 robot + 20 ORCA humans, CV predictor, DtACI, cost = training mode; the robot
+heads to its goal and episodes auto-reset):
+
+* ``pettingzoo``: ``crowd_nav_v0.parallel_env()``, one env;
+* ``core B=...``: the batched core (``sim.make_state`` / ``sim.step`` with ``reset_envs``);
+* ``core B=256 prange``: the same with the ``prange`` ORCA kernel (``sim.ORCA_PRANGE``), side by side with
+  the serial default, interleaved run by run so both see the same load;
+* ``vector B=256``: ``CrowdNavVectorEnv``;
+* ``parts``: µs of CPU per call of each piece of one PettingZoo step (B = 1).
+
+Each figure is the median of ``--runs`` runs of ≥ ``--seconds`` each, after a warm-up.
+Usage: ``.venv/bin/python bench/crowd_hotpath.py [--runs 5] [--seconds 1] [--batches 1 64 256]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+ROBOT = "robot_0"
+
+
+def measure(block: Callable[[], int], runs: int, seconds: float) -> tuple[float, float]:
+    """Median (wall, CPU) env-steps/s over ``runs`` runs; ``block()`` returns the env-steps it did."""
+    wall, cpu = [], []
+    for _ in range(runs):
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
+        while True:
+            n += block()
+            dt = time.perf_counter() - t0
+            if dt >= seconds:
+                break
+        wall.append(n / dt)
+        cpu.append(n / max(time.process_time() - c0, 1e-9))
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def _to_goal(obs: dict[str, np.ndarray]) -> np.ndarray:
+    node = obs["robot_node"].reshape(-1)
+    d = node[3:5] - node[0:2]
+    return (d / max(float(np.hypot(*d)), 1e-9)).astype(np.float32)
+
+
+def pettingzoo_block(**config) -> Callable[[], int]:
+    from crowdgrid.envs import crowd_nav_v0
+
+    env = crowd_nav_v0.parallel_env(**config)
+    holder = {"obs": env.reset(seed=0)[0]}
+
+    def block(k: int = 200) -> int:
+        obs = holder["obs"]
+        for _ in range(k):
+            obs, _, term, trunc, _ = env.step({ROBOT: _to_goal(obs[ROBOT])})
+            if term[ROBOT] or trunc[ROBOT]:
+                obs, _ = env.reset()
+        holder["obs"] = obs
+        return k
+
+    block(400)
+    return block
+
+
+def core_block(batch: int, prange: bool = False) -> Callable[[], int]:
+    from crowdgrid.envs import sim
+    from crowdgrid.envs.config import CrowdConfig
+
+    cfg = CrowdConfig.preset("default")  # a fresh config object: the ORCA kernel choice is cached per config
+    state = sim.make_state(cfg, batch)
+    rngs = [np.random.default_rng(i) for i in range(batch)]
+    sim.reset(state, rngs)
+    done = np.zeros(batch, bool)
+    flag = {"prange": prange}
+
+    def block(k: int = max(1, 2000 // batch)) -> int:
+        nonlocal done
+        old = sim.ORCA_PRANGE
+        sim.ORCA_PRANGE = flag["prange"]
+        try:
+            for _ in range(k):
+                d = state.robot_goal - state.robot_position
+                actions = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+                res = sim.step(state, actions, rngs, reset_envs=done)
+                done = res.terminated | res.truncated
+        finally:
+            sim.ORCA_PRANGE = old
+        return k * batch
+
+    block()
+    return block
+
+
+def vector_block(batch: int) -> Callable[[], int]:
+    from crowdgrid.envs.vector import CrowdNavVectorEnv
+
+    env = CrowdNavVectorEnv(batch)
+    env.reset(seed=0)
+    action = np.zeros((batch, 2), np.float32)
+    action[:, 0] = 1.0
+
+    def block(k: int = max(1, 2000 // batch)) -> int:
+        for _ in range(k):
+            env.step(action)
+        return k * batch
+
+    block()
+    return block
+
+
+def parts(n: int = 3000) -> list[tuple[str, float]]:
+    """CPU µs per call of the pieces of one B = 1 step, on a live mid-episode state."""
+    from crowdgrid.envs import crowd_nav_v0, sim
+    from crowdgrid.envs.observation import flat_observation
+
+    env = crowd_nav_v0.parallel_env()
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step({ROBOT: np.array([0.1, 0.1], np.float32)})
+    s = env.core_state
+    urng = np.random.default_rng(0)
+    plan = sim._plan(s.config)
+    pipe = s.uncertainty
+    act = {ROBOT: np.array([0.1, 0.1], np.float32)}
+
+    def env_step():
+        if not env.agents:
+            env.reset()
+        env.step(act)
+
+    pieces = [
+        ("PettingZoo step (whole)", env_step),
+        ("human velocities (prefs + ORCA)", lambda: sim._state_velocities(s)),
+        ("uncertainty observe (CV + DtACI)", lambda: pipe.observe(s.human_position, s.visible, urng)),
+        ("cost", lambda: sim._cost(s, plan)),
+        ("observation (flat, float32)", lambda: flat_observation(s)),
+        ("PettingZoo observation dict", env._observations),
+    ]
+    out = []
+    for name, fn in pieces:
+        fn()
+        c0 = time.process_time()
+        for _ in range(n):
+            fn()
+        out.append((name, (time.process_time() - c0) / n * 1e6))
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--seconds", type=float, default=1.0)
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 256])
+    args = p.parse_args()
+    import numba
+
+    load0 = os.getloadavg()
+    rows: list[tuple[str, float, float]] = []
+    rows.append(("pettingzoo", *measure(pettingzoo_block(), args.runs, args.seconds)))
+    for b in args.batches:
+        rows.append((f"core B={b}", *measure(core_block(b), args.runs, args.seconds)))
+    big = max(args.batches)
+    serial, par = core_block(big), core_block(big, prange=True)
+    ser_r: list[tuple[float, float]] = []
+    par_r: list[tuple[float, float]] = []
+    for _ in range(args.runs):  # interleaved so both see the same load
+        ser_r.append(measure(serial, 1, args.seconds))
+        par_r.append(measure(par, 1, args.seconds))
+    med = statistics.median
+    rows.append((f"core B={big} serial (interleaved)", med(r[0] for r in ser_r), med(r[1] for r in ser_r)))
+    rows.append((f"core B={big} prange (interleaved)", med(r[0] for r in par_r), med(r[1] for r in par_r)))
+    rows.append((f"vector B={big}", *measure(vector_block(big), args.runs, args.seconds)))
+    load1 = os.getloadavg()
+
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}, "
+          f"threading layer {numba.threading_layer()}")  # fmt: skip
+    print(f"load average before {load0[0]:.1f} / after {load1[0]:.1f}; median of {args.runs} runs")
+    print(f"{'mode':36s}{'wall env-steps/s':>18s}{'per CPU-second':>16s}")
+    for name, w, c in rows:
+        print(f"{name:36s}{w:>18,.0f}{c:>16,.0f}")
+    pz_w, pz_c = rows[0][1], rows[0][2]
+    b_w, b_c = rows[len(args.batches)][1], rows[len(args.batches)][2]
+    print(f"targets: PettingZoo >= 20,000 -> {pz_w / 20000:.2f}x wall, {pz_c / 20000:.2f}x CPU; "
+          f"batched B={big} >= 200,000 -> {b_w / 200000:.2f}x wall, {b_c / 200000:.2f}x CPU")  # fmt: skip
+    print("\nCPU µs per call (B = 1):")
+    for name, us in parts():
+        print(f"  {name:36s}{us:8.2f}")
+
+
+if __name__ == "__main__":
+    main()
