@@ -393,6 +393,20 @@ def _state_velocities(state: CrowdState) -> np.ndarray:
     )  # fmt: skip
 
 
+@njit(cache=True)
+def _integrate_store(position, velocity, dt, out, k):  # pragma: no cover
+    """p ← p + v·dt for every agent, then out[:, :, k] = the N human positions (as the numpy statements)."""
+    B, A = velocity.shape[0], velocity.shape[1]
+    N = out.shape[1]
+    for b in range(B):
+        for a in range(A):
+            position[b, a, 0] += velocity[b, a, 0] * dt
+            position[b, a, 1] += velocity[b, a, 1] * dt
+            if a < N:
+                out[b, a, k, 0] = position[b, a, 0]
+                out[b, a, k, 1] = position[b, a, 1]
+
+
 def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
     """Ground-truth future human positions (B, N, steps, 2) [m], rolled out with the active human model.
 
@@ -407,6 +421,18 @@ def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
         return out
     position = s.position.copy()
     velocity = s.velocity.copy()
+    plan = _plan(s.config)
+    if plan.orca:  # lean loop: preferred velocities + the ORCA kernel, one fused integrate-and-store pass
+        pref = np.empty_like(position)
+        yields = ~s.rushing
+        for k in range(steps):
+            _pref_velocity(position, s.goal, s.v_pref, s.rushing, plan.cap, plan.rushing_speed, pref)
+            velocity = plan.orca_fn(
+                position, velocity, s.radius, pref, s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute,
+                s.perceived, yields, s.group,
+            )  # fmt: skip
+            _integrate_store(position, velocity, plan.dt, out, k)
+        return out
     max_speed = s.max_speed.copy()
     dt = s.config.dt
     for k in range(steps):
@@ -530,11 +556,31 @@ def _crowdnavpp_prediction_penalty(state: CrowdState) -> np.ndarray:
     return np.min(np.where(hit, penalties, 0.0), axis=(1, 2))
 
 
+@njit(cache=True)
+def _future_min_distance(position, truth, steps, out):  # pragma: no cover
+    """out[b] = min over humans h and k < steps of ‖p_r − p^GT_{h,k}‖ [m] (inf without humans)."""
+    B, A = position.shape[0], position.shape[1]
+    N = A - 1
+    K = min(steps, truth.shape[2])
+    for b in range(B):
+        rx = position[b, N, 0]
+        ry = position[b, N, 1]
+        m = np.inf
+        for h in range(N):
+            for k in range(K):
+                dx = truth[b, h, k, 0] - rx
+                dy = truth[b, h, k, 1] - ry
+                d = math.sqrt(dx * dx + dy * dy)
+                if d < m:
+                    m = d
+        out[b] = m
+
+
 def _itr_probe(state: CrowdState, truth: np.ndarray) -> np.ndarray:
-    rel = truth[:, :, :ITR_STEPS] - state.robot_position[:, None, None, :]
-    if rel.shape[1] == 0:
-        return np.full(state.num_envs, np.inf)
-    return np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2).min(axis=(1, 2))
+    """(B,) ITR probe min_{h,k≤5} ‖p_r − p^GT_{h,k}‖ [m] (inf without humans)."""
+    out = np.empty(state.num_envs)
+    _future_min_distance(state.position, truth, ITR_STEPS, out)
+    return out
 
 
 def _reset_counters(state: CrowdState, envs: np.ndarray) -> None:
