@@ -500,26 +500,57 @@ def _intrusion_kernel():
 _COST_KERNEL: list = []
 
 
-def _cost(state: CrowdState, plan: _Plan | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Step 7 cost: ``intrusion_cost`` of the post-step state (its kernel directly: the state's arrays are
-    well-typed by construction, so the argument checks and contiguous copies are skipped)."""
+def _cost_depths(state: CrowdState, plan: _Plan) -> tuple[np.ndarray, np.ndarray] | None:
+    """Intrusion depths [m] (current, predicted), each (B,), from the cost module's kernel called directly
+    (the state's arrays are well-typed by construction: no argument checks or contiguous copies); None if
+    that kernel is unavailable or the config's cost parameters would fail ``intrusion_cost``'s checks."""
+    if not _COST_KERNEL:
+        _COST_KERNEL.append(_intrusion_kernel())
+    kernel = _COST_KERNEL[0]
+    if kernel is None or not (plan.cost_factor >= 0 and plan.dt > 0 and plan.cost_comfort >= 0):
+        return None
+    B = state.position.shape[0]
+    kc = plan.cost_steps
+    current = np.empty(B)
+    predicted = np.empty(B)
+    position, radius = state.position, state.radius
+    kernel(position[:, -1], radius[:, -1], position[:, :-1], radius[:, :-1], state.visible,
+           state.predictions[:, :, :kc], state.conformal_radius[:, :, :kc], state.prediction_valid,
+           plan.cost_comfort, current, predicted)  # fmt: skip
+    return current, predicted
+
+
+@njit(cache=True)
+def _finish(reward, current, predicted, scale, terminated, truncated, episode_return, episode_cost, cost,
+            cost_current, cost_predicted, done):  # fmt: skip  # pragma: no cover
+    """Cost = max(scale·current, scale·predicted) (as ``np.maximum``), episode sums, done (one pass)."""
+    for b in range(reward.shape[0]):
+        cc = current[b] * scale
+        cp = predicted[b] * scale
+        cost_current[b] = cc
+        cost_predicted[b] = cp
+        c = cc if (cc >= cp or cc != cc) else cp
+        cost[b] = c
+        episode_return[b] += reward[b]
+        episode_cost[b] += c
+        done[b] = terminated[b] or truncated[b]
+
+
+def _cost(
+    state: CrowdState, plan: _Plan | None = None, depths: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 7 cost (cost, cost_current, cost_predicted), each (B,): ``intrusion_cost`` of the post-step
+    state, via :func:`_cost_depths` when possible (``depths``: its result, if already computed)."""
     cfg = state.config
     if plan is None:
         plan = _plan(cfg)
     B = state.num_envs
     kc = plan.cost_steps
-    if not _COST_KERNEL:
-        _COST_KERNEL.append(_intrusion_kernel())
-    kernel = _COST_KERNEL[0]
-    if kernel is not None and plan.cost_factor >= 0 and plan.dt > 0 and plan.cost_comfort >= 0:
-        current = np.empty(B)
-        predicted = np.empty(B)
-        position, radius = state.position, state.radius
-        kernel(position[:, -1], radius[:, -1], position[:, :-1], radius[:, :-1], state.visible,
-               state.predictions[:, :, :kc], state.conformal_radius[:, :, :kc], state.prediction_valid,
-               plan.cost_comfort, current, predicted)  # fmt: skip
-        cost_current = current * plan.cost_scale
-        cost_predicted = predicted * plan.cost_scale
+    if depths is None:
+        depths = _cost_depths(state, plan)
+    if depths is not None:
+        cost_current = depths[0] * plan.cost_scale
+        cost_predicted = depths[1] * plan.cost_scale
         return np.maximum(cost_current, cost_predicted), cost_current, cost_predicted
     fn = _intrusion_cost()
     if fn is None:  # pragma: no cover
@@ -812,9 +843,31 @@ def step(
             state.uncertainty.reset(urng, resetting)
     # 7. sense, predict, DtACI, cost, probes
     truth = _sense(state, urng, plan.need_truth)
-    cost, cost_current, cost_predicted = _cost(state, plan)
+    depths = _cost_depths(state, plan)
     if plan.crowdnavpp:
         reward = reward + _crowdnavpp_prediction_penalty(state)
+    if depths is not None and not any_reset:  # common case: cost, episode sums and done in one Numba pass
+        cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
+        done = np.empty(B, bool)
+        _finish(reward, depths[0], depths[1], plan.cost_scale, terminated, truncated, state.episode_return,
+                state.episode_cost, cost, cost_current, cost_predicted, done)  # fmt: skip
+        state.done = done
+        res = StepResult(
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            event=event,
+            cost=cost,
+            cost_current=cost_current,
+            cost_predicted=cost_predicted,
+            min_distance=d_min,
+            respawned=respawned,
+            was_reset=np.zeros(B, bool),
+        )
+        if truth is not None and cfg.metrics:
+            _intrusion_probe(state, res, truth, stepping)
+        return res
+    cost, cost_current, cost_predicted = _cost(state, plan, depths)
     if any_reset:
         terminated &= stepping
         truncated &= stepping
@@ -841,10 +894,15 @@ def step(
     state.episode_cost += cost
     state.done = terminated | truncated
     if truth is not None and cfg.metrics:
-        fmd = _itr_probe(state, truth)
-        intr = stepping & ~state.done & (fmd < ITR_DISTANCE)
-        state.intrusion_steps += intr
-        state.intrusion_dist_sum += np.where(intr, fmd, 0.0)
-        res.truth = truth[:, :, :ITR_STEPS]
-        res.future_min_distance = fmd
+        _intrusion_probe(state, res, truth, stepping)
     return res
+
+
+def _intrusion_probe(state: CrowdState, res: StepResult, truth: np.ndarray, stepping: np.ndarray) -> None:
+    """ITR bookkeeping (metrics=True): probe distance, intrusion steps and distance sums, result fields."""
+    fmd = _itr_probe(state, truth)
+    intr = stepping & ~state.done & (fmd < ITR_DISTANCE)
+    state.intrusion_steps += intr
+    state.intrusion_dist_sum += np.where(intr, fmd, 0.0)
+    res.truth = truth[:, :, :ITR_STEPS]
+    res.future_min_distance = fmd
