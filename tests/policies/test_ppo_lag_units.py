@@ -105,8 +105,8 @@ def _hand_cost_targets(costs, terminated, v, gamma=GAMMA, lam=LAMBDA):
 
 @pytest.fixture(scope="module")
 def runner_and_config():
-    from conftest import tiny_config
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+    from tiny_grid import tiny_config
 
     cfg = tiny_config(cost_limit=1.0, lambda_init=0.5, lagrange_lr=0.1, lambda_optimizer="sgd")
     return SingleAgentEnvRunner(config=cfg), cfg

@@ -130,3 +130,43 @@ class TinyGridVectorEnv(VectorEnv):
         self._done = term | trunc
         infos = {"cost": cost, "_cost": np.ones(self.num_envs, bool), "success": success, "_success": has_ep}
         return self._stack(obs), rew, term, trunc, infos
+
+
+TINY_ENV = "crowdgrid-tests/TinyGrid"
+
+
+def register_tiny() -> str:
+    from ray.tune.registry import register_env
+
+    def create(cfg):
+        kwargs = {k: v for k, v in dict(cfg).items() if k in ("max_steps", "hazard")}
+        if "num_envs" in cfg:
+            return TinyGridVectorEnv(int(cfg["num_envs"]), **kwargs)
+        return TinyGridEnv(**kwargs)
+
+    register_env(TINY_ENV, create)
+    return TINY_ENV
+
+
+def tiny_config(algo: str = "ppo-lag", num_envs: int = 4, batch: int = 200, **lagrange):
+    """A tiny PPO / PPO-Lag config on the tiny grid (VectorEnv path, 0 runners, small MLP)."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    from crowdgrid.policies.modules import MaskedGridModule
+    from crowdgrid.policies.ppo_lag import EpisodeCostCallback, ppo_lag_config
+
+    register_tiny()
+    cfg = ppo_lag_config(**lagrange) if algo == "ppo-lag" else PPOConfig().callbacks(EpisodeCostCallback)
+    return (
+        cfg.environment(TINY_ENV, env_config={"max_steps": 8})
+        .env_runners(
+            num_env_runners=0, num_envs_per_env_runner=num_envs, gym_env_vectorize_mode="vector_entry_point"
+        )
+        .training(
+            train_batch_size_per_learner=batch, minibatch_size=batch // 2, num_epochs=1, lr=1e-3, lambda_=0.95
+        )
+        .rl_module(rl_module_spec=RLModuleSpec(module_class=MaskedGridModule, model_config={"hidden": (16,)}))
+        .learners(num_learners=0)
+        .debugging(seed=0)
+    )
