@@ -68,6 +68,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--address", default=None, help="existing Ray cluster ('auto', 'ray://host:10001')")
     t.add_argument("--num-cpus", type=_positive_int, default=None, help="local Ray CPUs (default 2)")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an env field")
+    t.add_argument(
+        "--lagrange",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a PPO-Lagrangian setting",
+    )
 
     e = sub.add_parser("evaluate", help="evaluate a checkpoint or scripted baseline with 95 %% CIs")
     e.add_argument("policy", help="checkpoint path or baseline name (shortest-path, random; orca, sf)")
@@ -111,7 +118,7 @@ def _env_overrides(items: Sequence[str]) -> dict:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+            raise ValueError(f"--set/--lagrange expect KEY=VALUE, got {item!r}")
         out[key] = parse_value(value)
     return out
 
@@ -147,8 +154,10 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
     if args.command == "train":
         from crowdgrid.policies.presets import get_preset
 
-        if args.preset is not None:
-            get_preset(args.preset)
+        preset = get_preset(args.preset) if args.preset is not None else None
+        if args.lagrange:
+            preset = preset or get_preset("grid")
+            preset = preset.replace(lagrange={**preset.lagrange, **_env_overrides(args.lagrange)})
         if args.resume is not None and not (Path(args.resume) / "rllib_checkpoint.json").exists():
             raise ValueError(f"--resume {args.resume!r} is not an RLlib checkpoint")
         env_config = _env_overrides(args.set)
@@ -157,7 +166,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         res = train(
             args.env_id,
             args.algo,
-            args.preset,
+            preset,
             stop_timesteps=args.stop_timesteps,
             seed=args.seed,
             output=args.output,
