@@ -124,6 +124,8 @@ def test_shortest_path_baseline_on_the_grid_world():
         (["train", GRID, "--resume", "/no/such/checkpoint"], "--resume"),
         (["render", "/no/such/checkpoint", GRID], "does not exist"),
         (["sweep", GRID, "--param", "p_h"], "KEY=V1,V2"),
+        (["train", GRID, "--algo", "ppo-lag", "--lagrange", "cost_limt=0.1"], "cost_limt"),
+        (["train", GRID, "--preset", "no-such-preset"], "unknown preset"),
     ],
 )
 def test_cli_bad_arguments_exit_nonzero_with_one_line(args, needle):
