@@ -254,24 +254,19 @@ def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pr
 @njit(cache=True)
 def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential, path_length,
              stepping, dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward,
-             crowdnavpp, discomfort, period, groups):  # fmt: skip
+             crowdnavpp, discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
+             respawn_check):  # fmt: skip
     """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
 
     ``new_velocity`` (B, A, 2) are the human velocities; the robot's (slot N) is ``robot_action`` (B, 2).
-    Returns (reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check): the first
-    seven (B,): ``goal_change[b]``: a stepping env at a multiple of the goal-change period;
+    Fills the (B,) outputs reward, event, terminated, truncated, d_min, goal_change, respawn_check (allocated
+    by the caller: arrays allocated in Numba cost more to return) and returns ``n_check``, the number of envs
+    with ``respawn_check``. ``goal_change[b]``: a stepping env at a multiple of the goal-change period;
     ``respawn_check[b]``: a stepping env where some human reached its goal (always for groups: their test is
-    on centroids) or whose goals change; ``n_check`` = number of such envs.
+    on centroids) or whose goals change.
     """
     B, A = radius.shape
     N = A - 1
-    reward = np.empty(B)
-    event = np.empty(B, np.int8)
-    terminated = np.empty(B, np.bool_)
-    truncated = np.empty(B, np.bool_)
-    d_min = np.empty(B)
-    goal_change = np.zeros(B, np.bool_)
-    respawn_check = np.zeros(B, np.bool_)
     n_check = 0
     for b in range(B):
         rx0 = position[b, N, 0]
@@ -301,6 +296,8 @@ def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_
             gy = goal[b, h, 1] - position[b, h, 1]
             if gx * gx + gy * gy < radius[b, h] * radius[b, h]:
                 arr = True
+        goal_change[b] = False
+        respawn_check[b] = False
         if stepping[b]:
             goal_change[b] = period > 0 and step_count[b] % period == 0
             respawn_check[b] = groups or arr or goal_change[b]
@@ -326,7 +323,7 @@ def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_
             reward[b] = potential_factor * (potential[b] - gd)
             potential[b] = gd
             event[b] = 2 if truncated[b] else 0
-    return reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check
+    return n_check
 
 
 def human_velocities(
@@ -819,11 +816,16 @@ def step(
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
     # 3.-5. integrate, tests, reward (one Numba pass; it also sets the robot's new velocity to the action)
-    reward, event, terminated, truncated, d_min, goal_change, respawn_check, n_check = _advance(
+    reward, d_min = np.empty(B), np.empty(B)
+    event = np.empty(B, np.int8)
+    terminated, truncated = np.empty(B, bool), np.empty(B, bool)
+    goal_change, respawn_check = np.empty(B, bool), np.empty(B, bool)
+    n_check = _advance(
         position, state.velocity, new_velocity, action, state.goal, state.radius, state.step_count,
         state.potential, state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance,
         plan.potential_factor, plan.collision_penalty, plan.success_reward, plan.crowdnavpp,
-        plan.discomfort, plan.period, plan.groups,
+        plan.discomfort, plan.period, plan.groups, reward, event, terminated, truncated, d_min, goal_change,
+        respawn_check,
     )  # fmt: skip
     # 6. goal changes, then respawns (skipped for envs being reset)
     respawned = np.zeros((B, N), bool)
