@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import pickle
 import re
 import warnings
+from types import SimpleNamespace
 
 import gymnasium
 import numpy as np
@@ -76,7 +78,14 @@ def test_seed_tests(env_id):
 
 
 def test_max_cycles():
-    max_cycles_test(crowd_nav_v0)
+    # max_cycles_test resets unseeded and samples unbounded random actions, so with humans a collision in
+    # the first 4 steps can end the episode early (seen once). Without humans the robot can neither collide
+    # nor reach its goal (>= 8 m away at <= 1 m/s) within 4 steps, so the check is about truncation only.
+    mod = SimpleNamespace(
+        parallel_env=functools.partial(crowd_nav_v0.parallel_env, num_humans=0),
+        env=functools.partial(crowd_nav_v0.env, num_humans=0),
+    )
+    max_cycles_test(mod)
 
 
 @pytest.mark.parametrize("env_id", ["crowdgrid/CrowdNav-v0", "crowdgrid/CrowdNavDense-v0"])
