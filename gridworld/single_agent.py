@@ -102,14 +102,6 @@ class ConstructionSiteEnv(gymnasium.Env):
         return self._core.state
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        from crowdgrid.gridworld.viewer import render_ansi, render_rgb
+        from crowdgrid.gridworld.viewer import render_mode_frame
 
-        if self.render_mode == "rgb_array":
-            return render_rgb(self._core.state)
-        text = render_ansi(self._core.state)
-        if self.render_mode == "human":
-            print(text)
-            return None
-        return text
+        return render_mode_frame(self._core.state, self.render_mode)

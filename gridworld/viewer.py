@@ -69,6 +69,22 @@ def render_rgb(state: GridState, index: int = 0, cell: int = 24) -> np.ndarray:
     return img
 
 
+def render_mode_frame(state: GridState, render_mode: str | None, index: int = 0):
+    """What ``render()`` returns for ``render_mode``: RGB frame, ANSI text, or ``None`` (``"human"`` prints).
+
+    The one render dispatch shared by the PettingZoo, single-agent and vector shells.
+    """
+    if render_mode is None:
+        return None
+    if render_mode == "rgb_array":
+        return render_rgb(state, index)
+    text = render_ansi(state, index)
+    if render_mode == "human":
+        print(text)
+        return None
+    return text
+
+
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -> Path:
     """Write RGB frames to an animated GIF (needs ``imageio``: ``pip install "crowdgrid[viz]"``)."""
     try:
