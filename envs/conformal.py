@@ -72,6 +72,17 @@ def dtaci_eta(alpha: float, num_experts: int, interval: int = 500) -> float:
     return math.sqrt(3.0 / interval) * math.sqrt(num / den)
 
 
+def _run_stream(scores: np.ndarray, current, update) -> tuple[np.ndarray, np.ndarray]:
+    """Feed a score stream to an online estimator: returns (err_t, ``current()`` read before each update)."""
+    scores = np.asarray(scores, dtype=np.float64).ravel()
+    errs = np.empty(scores.size, dtype=np.int64)
+    used = np.empty(scores.size)
+    for t, s in enumerate(scores):
+        used[t] = current()
+        errs[t] = update(s)
+    return errs, used
+
+
 class _SortedWindow:
     """The last ``size`` scores, kept both in arrival order and sorted (O(log n) queries)."""
 
@@ -165,13 +176,7 @@ class ACI:
 
     def run(self, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Process a stream; returns (err_t, α_t used at t), both (T,)."""
-        scores = np.asarray(scores, dtype=np.float64).ravel()
-        errs = np.empty(scores.size, dtype=np.int64)
-        alphas = np.empty(scores.size)
-        for t, s in enumerate(scores):
-            alphas[t] = self.alpha_t
-            errs[t] = self.update(s)
-        return errs, alphas
+        return _run_stream(scores, lambda: self.alpha_t, self.update)
 
 
 class DtACI:
@@ -258,13 +263,7 @@ class DtACI:
 
     def run(self, scores: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Process a stream; returns (err_t, output α_t), both (T,)."""
-        scores = np.asarray(scores, dtype=np.float64).ravel()
-        errs = np.empty(scores.size, dtype=np.int64)
-        alphas = np.empty(scores.size)
-        for t, s in enumerate(scores):
-            alphas[t] = self.output_alpha()
-            errs[t] = self.update(s, rng)
-        return errs, alphas
+        return _run_stream(scores, self.output_alpha, lambda s: self.update(s, rng))
 
 
 class QuantileTracker:
@@ -324,13 +323,7 @@ class QuantileTracker:
 
     def run(self, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Process a stream; returns (err_t, q_t used at t)."""
-        scores = np.asarray(scores, dtype=np.float64).ravel()
-        errs = np.empty(scores.size, dtype=np.int64)
-        qs = np.empty(scores.size)
-        for t, s in enumerate(scores):
-            qs[t] = self.q
-            errs[t] = self.update(s)
-        return errs, qs
+        return _run_stream(scores, lambda: self.q, self.update)
 
 
 class ScoreSpaceDtACI:
