@@ -80,6 +80,7 @@ __all__ = [
     "PPOLag",
     "PPOLagLearner",
     "episode_cost",
+    "episode_metrics",
     "ppo_lag_config",
     "row_costs",
 ]
@@ -307,13 +308,42 @@ def episode_cost(chunks: list[Any], cost_key: str = "cost") -> float:
     return total
 
 
-_EPISODE_KEYS = ("success", "collisions", "masked_moves", "illegal")
+def episode_metrics(final_info: dict[str, Any] | None) -> dict[str, float]:
+    """Per-episode metrics from an episode's final info, for both env families (and both their shells).
+
+    The record is ``final_info["episode"]`` (gymnasium / PettingZoo shells) or ``final_info`` itself
+    (VectorEnv infos after ``DictInfoToList``). Keys read:
+
+    * ``success`` (grid and crowd);
+    * ``collisions``: the grid world's count of collisions in the episode; for the crowd env, whose record
+      has the boolean outcome ``collision`` instead (a collision ends the episode), 0 or 1. The grid's
+      *per-step* ``collision`` flag is never used: its records always carry ``collisions``;
+    * ``masked_moves`` and ``illegal`` (grid only; ``illegal`` = collisions + masked moves if absent).
+
+    Keys an env does not provide are left out (e.g. no ``illegal`` for the continuous crowd env).
+    """
+    info = final_info or {}
+    record = info.get("episode") if isinstance(info.get("episode"), dict) else info
+    values: dict[str, float] = {}
+    if "success" in record:
+        values["success"] = float(record["success"])
+    if "collisions" in record:
+        values["collisions"] = float(record["collisions"])
+    elif "collision" in record and ("outcome" in record or "event" in record or "timeout" in record):
+        values["collisions"] = float(bool(record["collision"]))  # crowd episode outcome
+    if "masked_moves" in record:
+        values["masked_moves"] = float(record["masked_moves"])
+    if "illegal" in record:
+        values["illegal"] = float(record["illegal"])
+    elif "collisions" in record and "masked_moves" in record:
+        values["illegal"] = float(record["collisions"]) + float(record["masked_moves"])
+    return values
 
 
 class EpisodeCostCallback(RLlibCallback):
-    """Logs per episode: ``episode_cost`` (mean over the last ``cost_window`` episodes) and, when the final
-    info has them (top level for VectorEnv infos, or under ``info["episode"]``), ``episode_success``,
-    ``episode_collisions``, ``episode_masked_moves`` and ``episode_illegal``."""
+    """Logs per episode: ``episode_cost`` (mean over the last ``cost_window`` episodes) and, from the final
+    info (see :func:`episode_metrics`), ``episode_success``, ``episode_collisions`` and, on the grid world,
+    ``episode_masked_moves`` and ``episode_illegal``."""
 
     def on_episode_end(
         self, *, episode, prev_episode_chunks=None, env_runner=None, metrics_logger=None, **kw
@@ -329,12 +359,8 @@ class EpisodeCostCallback(RLlibCallback):
             EPISODE_COST, episode_cost(chunks, settings["cost_key"]), reduce="mean", window=window
         )
         last = _robot_episodes(episode)[0].get_infos(-1) or {}
-        record = last.get("episode") if isinstance(last.get("episode"), dict) else last
-        values = {k: record[k] for k in _EPISODE_KEYS if k in record}
-        if "illegal" not in values and "collisions" in values and "masked_moves" in values:
-            values["illegal"] = float(values["collisions"]) + float(values["masked_moves"])
-        for k, v in values.items():
-            metrics_logger.log_value(f"episode_{k}", float(v), reduce="mean", window=window)
+        for k, v in episode_metrics(last).items():
+            metrics_logger.log_value(f"episode_{k}", v, reduce="mean", window=window)
 
 
 class PPOLag(PPO):
