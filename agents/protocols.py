@@ -25,6 +25,7 @@ class WorldView(NamedTuple):
     human_radius: np.ndarray  # (N,) [m]
     human_visible: np.ndarray  # (N,) bool, inside the robot's sensor range (and active)
     dt: float  # [s]
+    obstacles: tuple[np.ndarray, ...] = ()  # static CCW polygons, each (V, 2) [m] (CrowdConfig.obstacles)
 
 
 @runtime_checkable
