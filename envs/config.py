@@ -32,6 +32,75 @@ _OBS_MODES = ("dict", "flat")
 _GROUP_MODELS = ("orca", "moussaid")
 
 
+def _normalise_obstacles(value: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Validate ``CrowdConfig.obstacles`` and return it as a tuple of CCW polygons of float pairs.
+
+    Raises ``ValueError`` naming ``CrowdConfig.obstacles`` (and the polygon index) for anything that is not a
+    sequence of simple polygons with ≥ 3 finite vertices, no zero-length edge and a non-zero area.
+    """
+
+    def bad(why: str) -> ValueError:
+        return ValueError(f"CrowdConfig.obstacles {why}")
+
+    if value is None:
+        return ()
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise bad(f"must be a tuple of polygons, got {value!r}")
+    out = []
+    for k, poly in enumerate(value):
+        try:
+            verts = [(float(v[0]), float(v[1])) for v in poly if len(v) == 2]
+            n_in = len(poly)
+        except (TypeError, ValueError, IndexError):
+            raise bad(f"[{k}] must be a sequence of (x, y) vertices, got {poly!r}") from None
+        if len(verts) != n_in:
+            raise bad(f"[{k}] must be a sequence of (x, y) vertices, got {poly!r}")
+        if len(verts) < 3:
+            raise bad(f"[{k}] needs >= 3 vertices, got {len(verts)}")
+        if not all(math.isfinite(x) and math.isfinite(y) for x, y in verts):
+            raise bad(f"[{k}] has non-finite vertices: {verts}")
+        n = len(verts)
+        for i in range(n):
+            (x0, y0), (x1, y1) = verts[i], verts[(i + 1) % n]
+            if x0 == x1 and y0 == y1:
+                raise bad(f"[{k}] has a zero-length edge at vertex {i}")
+        area2 = sum(
+            verts[i][0] * verts[(i + 1) % n][1] - verts[(i + 1) % n][0] * verts[i][1] for i in range(n)
+        )
+        if not abs(area2) > 1e-12:
+            raise bad(f"[{k}] has zero area (collinear vertices)")
+        for i in range(n):  # simple: no two non-adjacent edges intersect
+            for j in range(i + 2, n):
+                if i == 0 and j == n - 1:
+                    continue
+                if _segments_intersect(verts[i], verts[(i + 1) % n], verts[j], verts[(j + 1) % n]):
+                    raise bad(f"[{k}] is not a simple polygon (edges {i} and {j} intersect)")
+        if area2 < 0:  # clockwise -> counter-clockwise (RVO2 needs CCW)
+            verts = verts[::-1]
+        out.append(tuple(verts))
+    return tuple(out)
+
+
+def _segments_intersect(a, b, c, d) -> bool:
+    """Closed segments ab and cd intersect (orientation test, collinear overlap included)."""
+
+    def orient(p, q, r) -> float:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    def on(p, q, r) -> bool:
+        return min(p[0], q[0]) <= r[0] <= max(p[0], q[0]) and min(p[1], q[1]) <= r[1] <= max(p[1], q[1])
+
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    if ((o1 > 0 and o2 < 0) or (o1 < 0 and o2 > 0)) and ((o3 > 0 and o4 < 0) or (o3 < 0 and o4 > 0)):
+        return True
+    return (
+        (o1 == 0 and on(a, b, c))
+        or (o2 == 0 and on(a, b, d))
+        or (o3 == 0 and on(c, d, a))
+        or (o4 == 0 and on(c, d, b))
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class CrowdConfig:
     """Every parameter of a crowd-navigation run (SI units; defaults = CrowdNav++ / GenSafeNav setting).
@@ -60,6 +129,13 @@ class CrowdConfig:
     """Extra clearance [m] kept between a new human and every agent's position (and goal, circle crossing)."""
     dense_gap: float = 0.05
     """Minimum edge gap [m] between humans placed by the dense layout."""
+    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """Static polygonal obstacles: a tuple of polygons, each a tuple of ≥ 3 (x, y) vertices [m] (lists are
+    accepted). Validated (finite, no zero-length edge, non-zero area, simple) and stored counter-clockwise
+    (clockwise input is reversed). ORCA humans avoid them with RVO2 obstacle lines (needs
+    ``human_model="orca"``); robot contact (centre within r_r of an edge, or inside) is a collision; spawns,
+    goals and goal changes keep r + ``spawn_clearance`` away. Not in the observation (``world_view()`` has
+    them). Default ``()``: none."""
 
     # --- time -----------------------------------------------------------------------------------------
     dt: float = 0.25
@@ -203,6 +279,9 @@ class CrowdConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise bad(f.name, "must be finite")
+        object.__setattr__(self, "obstacles", _normalise_obstacles(self.obstacles))
+        if self.obstacles and self.human_model != "orca":
+            raise bad("obstacles", "need human_model='orca' (the social-force kernels have no obstacle term)")
         if not 0.0 <= self.density <= 1.0:
             raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
         if self.num_humans < 0:

@@ -165,6 +165,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         self._last_result: sim.StepResult | None = None
         self._trails = None
         self._window = None
+        self._obstacles: tuple[np.ndarray, ...] | None = None
         self._recorder = None
         self._human_goal_dist = np.zeros(cfg.num_human_agents)
         self._human_goals = np.zeros((cfg.num_human_agents, 2))
@@ -364,7 +365,20 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             human_radius=s.human_radius[0].copy(),
             human_visible=s.visible[0].copy(),
             dt=float(self.config.dt),
+            obstacles=self._obstacle_arrays,
         )
+
+    @property
+    def _obstacle_arrays(self) -> tuple[np.ndarray, ...]:
+        """``config.obstacles`` as read-only (V, 2) arrays (built once)."""
+        if self._obstacles is None:
+            polys = []
+            for poly in self.config.obstacles:
+                a = np.array(poly, dtype=np.float64)
+                a.flags.writeable = False
+                polys.append(a)
+            self._obstacles = tuple(polys)
+        return self._obstacles
 
     def state(self) -> np.ndarray:
         """Global state (N + 1, 8) float32, rows humans 0..N-1 then the robot, columns

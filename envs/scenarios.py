@@ -26,9 +26,77 @@ from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
 from crowdgrid.envs.state import CrowdState
 
-__all__ = ["change_goals", "reset_env", "respawn"]
+__all__ = ["OBSTACLE_LAYOUTS", "change_goals", "obstacle_arrays", "obstacle_distance", "reset_env", "respawn"]
 
 _MAX_TRIES = 2000
+
+OBSTACLE_LAYOUTS: dict[str, tuple[tuple[tuple[float, float], ...], ...]] = {
+    # three 1 m × 1 m pillars and a 2 m wall segment around the centre of the crossing circle, where the
+    # circle-crossing humans meet: ``parallel_env(obstacles=OBSTACLE_LAYOUTS["pillars"])``
+    "pillars": (
+        ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)),
+        ((-3.0, 1.5), (-2.0, 1.5), (-2.0, 2.5), (-3.0, 2.5)),
+        ((2.0, -2.5), (3.0, -2.5), (3.0, -1.5), (2.0, -1.5)),
+        ((1.0, 2.5), (3.0, 2.5), (3.0, 2.9), (1.0, 2.9)),
+    ),
+}
+"""Example obstacle sets for ``CrowdConfig.obstacles`` (CCW polygons [m])."""
+
+_NO_EDGES = np.zeros((0, 4))
+_NO_STARTS = np.zeros(1, np.int64)
+_OBSTACLE_ARRAYS: dict[int, tuple[object, np.ndarray, np.ndarray]] = {}
+
+
+def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``config.obstacles`` as Numba-friendly arrays: ``edges`` (E, 4) [x0, y0, x1, y1] [m] and ``starts``
+    (P + 1,) int64 (polygon p owns edges ``starts[p]:starts[p + 1]``). Empty arrays without obstacles."""
+    entry = _OBSTACLE_ARRAYS.get(id(config))
+    if entry is not None and entry[0] is config:
+        return entry[1], entry[2]
+    if not config.obstacles:
+        edges, starts = _NO_EDGES, _NO_STARTS
+    else:
+        rows, bounds = [], [0]
+        for poly in config.obstacles:
+            n = len(poly)
+            rows.extend((*poly[i], *poly[(i + 1) % n]) for i in range(n))
+            bounds.append(len(rows))
+        edges, starts = np.array(rows, np.float64), np.array(bounds, np.int64)
+    if len(_OBSTACLE_ARRAYS) > 64:
+        _OBSTACLE_ARRAYS.clear()
+    _OBSTACLE_ARRAYS[id(config)] = (config, edges, starts)
+    return edges, starts
+
+
+@njit(cache=True)
+def obstacle_distance(x, y, edges, starts):  # pragma: no cover
+    """Signed distance [m] from (x, y) to the union of the polygons: the distance to the nearest edge,
+    negated inside a polygon (crossing-number test); +inf without obstacles."""
+    best = np.inf
+    inside = False
+    for p in range(starts.shape[0] - 1):
+        crossings = False
+        for e in range(starts[p], starts[p + 1]):
+            x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+            ex, ey = x1 - x0, y1 - y0
+            t = ((x - x0) * ex + (y - y0) * ey) / (ex * ex + ey * ey)
+            t = min(max(t, 0.0), 1.0)
+            dx, dy = x - (x0 + t * ex), y - (y0 + t * ey)
+            d = math.sqrt(dx * dx + dy * dy)
+            if d < best:
+                best = d
+            if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * ex / ey:
+                crossings = not crossings
+        inside = inside or crossings
+    return -best if inside else best
+
+
+def _free(config: CrowdConfig, point: np.ndarray, clearance: float) -> bool:
+    """True if ``point`` (2,) is at least ``clearance`` [m] outside every obstacle (always without any)."""
+    if not config.obstacles:
+        return True
+    edges, starts = obstacle_arrays(config)
+    return obstacle_distance(float(point[0]), float(point[1]), edges, starts) >= clearance
 
 
 @njit(cache=True)
@@ -70,11 +138,17 @@ def _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushi
 
 
 @njit(cache=True)
+def _obstacle_free(x, y, r, edges, starts):  # pragma: no cover
+    return edges.shape[0] == 0 or obstacle_distance(x, y, edges, starts) >= r
+
+
+@njit(cache=True)
 def _circle_start(
-    rng, h, others, position, goal, radius, R, noise_lo, clearance, max_tries
+    rng, h, others, position, goal, radius, R, noise_lo, clearance, max_tries, edges, starts
 ):  # pragma: no cover
     """Circle-crossing start R(cos θ, sin θ) + n and goal = −start for human h, redrawn until it fits the
-    agents ``others``. Returns False if no draw fitted (the last one is kept)."""
+    agents ``others`` (and both keep r_h + clearance from the obstacles ``edges``). Returns False if no draw
+    fitted (the last one is kept)."""
     sx = 0.0
     sy = 0.0
     ok = False
@@ -85,6 +159,9 @@ def _circle_start(
         sx = R * math.cos(theta) + nx
         sy = R * math.sin(theta) + ny
         ok = _fits(sx, sy, h, others, position, goal, radius, clearance)
+        if ok and edges.shape[0] > 0:
+            rc = radius[h] + clearance
+            ok = _obstacle_free(sx, sy, rc, edges, starts) and _obstacle_free(-sx, -sy, rc, edges, starts)
         if ok:
             break
     position[h, 0] = sx
@@ -103,7 +180,7 @@ def _all_but(A, h):  # pragma: no cover
 @njit(cache=True)
 def _circle_respawn_env(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
                         r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance, max_tries,
-                        mask):  # pragma: no cover  # fmt: skip
+                        mask, edges, starts):  # pragma: no cover  # fmt: skip
     """Circle-crossing respawn of one env's arrived humans (new attributes, start and goal; v = 0).
 
     Arrays are one env's: (A, 2) / (A,) with the robot in the last slot. ``mask`` (N,) marks respawns.
@@ -116,13 +193,14 @@ def _circle_respawn_env(rng, position, velocity, goal, radius, v_pref, max_speed
             continue
         _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo,
                    v_hi, d_lo, d_hi, rush_speed)  # fmt: skip
-        _circle_start(rng, h, _all_but(A, h), position, goal, radius, R, noise_lo, clearance, max_tries)
+        _circle_start(rng, h, _all_but(A, h), position, goal, radius, R, noise_lo, clearance, max_tries,
+                      edges, starts)  # fmt: skip
         mask[h] = True
 
 
 @njit(cache=True)
 def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R, clearance,
-                            max_tries):  # pragma: no cover  # fmt: skip
+                            max_tries, edges, starts):  # pragma: no cover  # fmt: skip
     """Periodic circle-crossing goal change of one env's humans: w.p. ``prob`` a new goal
     R(cos θ, sin θ) + v_pref·ξ, ξ ~ U(−noise, noise)², redrawn until it fits the other agents."""
     A = radius.shape[0]
@@ -138,7 +216,9 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
             x1 = rng.uniform(-noise, noise)
             gx = R * math.cos(theta) + v_pref[h] * x0
             gy = R * math.sin(theta) + v_pref[h] * x1
-            if _fits(gx, gy, h, others, position, goal, radius, clearance):
+            if _fits(gx, gy, h, others, position, goal, radius, clearance) and _obstacle_free(
+                gx, gy, radius[h] + clearance, edges, starts
+            ):
                 break
         goal[h, 0] = gx
         goal[h, 1] = gy
@@ -147,7 +227,7 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
 @njit(cache=True)
 def _circle_spawn_all(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
                       r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance,
-                      max_tries):  # pragma: no cover  # fmt: skip
+                      max_tries, edges, starts):  # pragma: no cover  # fmt: skip
     """Reset-time circle crossing of one env: humans 0..N-1 placed in order, each against the robot and the
     humans placed before it. Returns False if some start never fitted."""
     A = radius.shape[0]
@@ -158,7 +238,8 @@ def _circle_spawn_all(rng, position, velocity, goal, radius, v_pref, max_speed, 
     for h in range(N):
         _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo,
                    v_hi, d_lo, d_hi, rush_speed)  # fmt: skip
-        ok = _circle_start(rng, h, placed[: h + 1], position, goal, radius, R, noise_lo, clearance, max_tries)
+        ok = _circle_start(rng, h, placed[: h + 1], position, goal, radius, R, noise_lo, clearance, max_tries,
+                           edges, starts)  # fmt: skip
         all_ok = all_ok and ok
         placed[h + 1] = h
     return all_ok
@@ -201,7 +282,9 @@ def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, p
     for _ in range(_MAX_TRIES):
         side = 1.0 if rng.random() < 0.5 else -1.0
         start = np.array([side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(start, state.position[b, others], md):
+        if _clear(start, state.position[b, others], md) and _free(
+            cfg, start, state.radius[b, h] + cfg.spawn_clearance
+        ):
             ok = True
             break
     state.position[b, h] = start
@@ -218,7 +301,9 @@ def _square_goal(state: CrowdState, b: int, h: int, rng: np.random.Generator, pl
     ok = False
     for _ in range(_MAX_TRIES):
         goal = np.array([-side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(goal, state.goal[b, others], md):
+        if _clear(goal, state.goal[b, others], md) and _free(
+            cfg, goal, state.radius[b, h] + cfg.spawn_clearance
+        ):
             ok = True
             break
     state.goal[b, h] = goal
@@ -238,7 +323,7 @@ def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, pl
     ok = False
     for _ in range(_MAX_TRIES):
         p = rng.uniform(-lim, lim, 2)
-        if _clear(p, pts, md):
+        if _clear(p, pts, md) and _free(cfg, p, state.radius[b, h] + cfg.spawn_clearance):
             ok = True
             break
     state.position[b, h] = p
@@ -246,8 +331,13 @@ def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, pl
 
 
 def _dense_waypoint(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
+    """Uniform waypoint in Q (redrawn, up to _MAX_TRIES times, while it lies in/near an obstacle)."""
+    cfg = state.config
     lim = DENSE_HALF_WIDTH - state.radius[b, h]
-    state.goal[b, h] = rng.uniform(-lim, lim, 2)
+    for _ in range(_MAX_TRIES):
+        state.goal[b, h] = rng.uniform(-lim, lim, 2)
+        if _free(cfg, state.goal[b, h], state.radius[b, h] + cfg.spawn_clearance):
+            break
 
 
 def _group_members(state: CrowdState, b: int, g: int) -> np.ndarray:
@@ -272,7 +362,8 @@ def _spawn_group(state: CrowdState, b: int, g: int, rng: np.random.Generator, pl
     ok = False
     for _ in range(_MAX_TRIES):
         centre = _circle_point(cfg, rng)
-        if _clear(centre, pts, md2):
+        room = extent + cfg.spawn_clearance
+        if _clear(centre, pts, md2) and _free(cfg, centre, room) and _free(cfg, -centre, room):
             ok = True
             break
     goal = -centre
@@ -293,20 +384,30 @@ def _reset_robot(state: CrowdState, b: int, rng: np.random.Generator) -> None:
     state.max_speed[b, N] = cfg.robot_v_pref
     state.neighbor_dist[b, N] = 0.0
     state.velocity[b, N] = 0.0
+    room = cfg.robot_radius + cfg.spawn_clearance
     if cfg.layout == "dense":
         state.position[b, N] = (-3.0, 0.0)
         state.goal[b, N] = (3.0, 0.0)
+        if not (_free(cfg, state.position[b, N], room) and _free(cfg, state.goal[b, N], room)):
+            raise ValueError(
+                "CrowdConfig.obstacles cover the dense layout's robot start (-3, 0) or goal (3, 0)"
+            )
         return
     a = cfg.arena_half_width
     for _ in range(_MAX_TRIES):
         start = rng.uniform(-a, a, 2)
         goal = rng.uniform(-a, a, 2)
-        if np.linalg.norm(start - goal) >= cfg.robot_min_start_goal:
+        if (
+            np.linalg.norm(start - goal) >= cfg.robot_min_start_goal
+            and _free(cfg, start, room)
+            and _free(cfg, goal, room)
+        ):
             break
     else:
         raise ValueError(
             "CrowdConfig.robot_min_start_goal is unreachable inside arena_half_width "
             f"({cfg.robot_min_start_goal} m in a {2 * a} m square)"
+            + (" outside CrowdConfig.obstacles" if cfg.obstacles else "")
         )
     state.position[b, N] = start
     state.goal[b, N] = goal
@@ -344,6 +445,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
             float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
             float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+            *obstacle_arrays(cfg),
         )  # fmt: skip
         if not ok:
             raise ValueError(f"CrowdConfig.num_humans is too high to place people ({N} humans); lower it")
@@ -383,7 +485,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             md2 = np.concatenate([md, md])
             for _ in range(_MAX_TRIES):
                 goal = _goal_change_point(cfg, s, rng)
-                if _clear(goal, pts, md2):
+                if _clear(goal, pts, md2) and _free(cfg, goal, extent + cfg.spawn_clearance):
                     break
             state.goal[b, members] = goal
         return
@@ -391,7 +493,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         _circle_goal_change_env(
             rng, state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
             float(cfg.goal_change_prob), float(cfg.goal_change_noise), float(cfg.circle_radius),
-            float(cfg.spawn_clearance), _MAX_TRIES,
+            float(cfg.spawn_clearance), _MAX_TRIES, *obstacle_arrays(cfg),
         )  # fmt: skip
         return
     for h in range(N):
@@ -406,7 +508,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         md2 = np.concatenate([md, md])
         for _ in range(_MAX_TRIES):
             goal = _goal_change_point(cfg, float(state.v_pref[b, h]), rng)
-            if _clear(goal, pts, md2):
+            if _clear(goal, pts, md2) and _free(cfg, goal, state.radius[b, h] + cfg.spawn_clearance):
                 break
         state.goal[b, h] = goal
 
@@ -449,7 +551,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
             float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
             float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            mask,
+            mask, *obstacle_arrays(cfg),
         )  # fmt: skip
         return mask
     arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)

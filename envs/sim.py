@@ -35,6 +35,7 @@ from numba import njit
 from crowdgrid.agents.groups import formation_velocities
 from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
+from crowdgrid.envs.scenarios import obstacle_arrays, obstacle_distance
 from crowdgrid.envs.state import CrowdState, allocate_state
 
 __all__ = [
@@ -129,6 +130,7 @@ def _orca_call(config: CrowdConfig):
         def fn(*args):
             return orca(
                 *args,
+                obstacles=[np.asarray(p, dtype=np.float64) for p in config.obstacles] or None,
                 time_horizon=config.time_horizon,
                 time_horizon_obst=config.time_horizon_obst,
                 dt=config.dt,
@@ -142,7 +144,8 @@ def _orca_call(config: CrowdConfig):
             config.time_horizon, config.time_horizon_obst, config.dt, config.safety_space,
             config.group_safety_space, config.collaboration,
         )  # fmt: skip
-        geometry, links, tree = prepare_obstacles(None).arrays()
+        polygons = [np.asarray(p, dtype=np.float64) for p in config.obstacles] or None
+        geometry, links, tree = prepare_obstacles(polygons).arrays()
 
         def fn(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
                yields, group):  # fmt: skip
@@ -255,7 +258,7 @@ def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pr
 def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential, path_length,
              stepping, dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward,
              crowdnavpp, discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
-             respawn_check):  # fmt: skip
+             respawn_check, obstacle_edges, obstacle_starts):  # fmt: skip
     """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
 
     ``new_velocity`` (B, A, 2) are the human velocities; the robot's (slot N) is ``robot_action`` (B, 2).
@@ -263,7 +266,9 @@ def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_
     by the caller: arrays allocated in Numba cost more to return) and returns ``n_check``, the number of envs
     with ``respawn_check``. ``goal_change[b]``: a stepping env at a multiple of the goal-change period;
     ``respawn_check[b]``: a stepping env where some human reached its goal (always for groups: their test is
-    on centroids) or whose goals change.
+    on centroids) or whose goals change. ``obstacle_edges`` / ``obstacle_starts``
+    (:func:`crowdgrid.envs.scenarios.obstacle_arrays`): the robot colliding with a static obstacle (centre
+    inside a polygon or within r_r of an edge) is a collision too; ``d_min`` stays the human edge distance.
     """
     B, A = radius.shape
     N = A - 1
@@ -306,6 +311,8 @@ def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_
         d_min[b] = dmin
         gd = math.sqrt((rx - goal[b, N, 0]) ** 2 + (ry - goal[b, N, 1]) ** 2)
         collision = dmin < 0.0
+        if obstacle_edges.shape[0] > 0 and not collision:
+            collision = obstacle_distance(rx, ry, obstacle_edges, obstacle_starts) < radius[b, N]
         success = gd < radius[b, N] and not collision
         danger = dmin < danger_distance and not collision and not success
         terminated[b] = collision or success
@@ -710,6 +717,8 @@ class _Plan:
     cost_comfort: float
     cost_scale: float  # factor·dt
     cost_factor: float
+    obstacle_edges: np.ndarray  # (E, 4) [m] static obstacle edges (scenarios.obstacle_arrays)
+    obstacle_starts: np.ndarray  # (P + 1,) int64 polygon edge ranges
 
 
 _PLANS: dict[int, _Plan] = {}
@@ -743,6 +752,8 @@ def _plan(config: CrowdConfig) -> _Plan:
         cost_comfort=float(config.cost_comfort),
         cost_scale=float(config.cost_factor) * float(config.dt),
         cost_factor=float(config.cost_factor),
+        obstacle_edges=obstacle_arrays(config)[0],
+        obstacle_starts=obstacle_arrays(config)[1],
     )
     if len(_PLANS) > 64:  # bounded: sweeps create many configs
         _PLANS.clear()
@@ -825,7 +836,7 @@ def step(
         state.potential, state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance,
         plan.potential_factor, plan.collision_penalty, plan.success_reward, plan.crowdnavpp,
         plan.discomfort, plan.period, plan.groups, reward, event, terminated, truncated, d_min, goal_change,
-        respawn_check,
+        respawn_check, plan.obstacle_edges, plan.obstacle_starts,
     )  # fmt: skip
     # 6. goal changes, then respawns (skipped for envs being reset)
     respawned = np.zeros((B, N), bool)

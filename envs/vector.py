@@ -151,5 +151,6 @@ class CrowdNavVectorEnv(VectorEnv):
             s.robot_position[0].copy(), s.robot_velocity[0].copy(), float(s.robot_radius[0]),
             s.robot_goal[0].copy(), float(s.robot_v_pref[0]), s.human_position[0].copy(),
             s.human_velocity[0].copy(), s.human_radius[0].copy(), s.visible[0].copy(), float(self.config.dt),
+            tuple(np.array(p, dtype=np.float64) for p in self.config.obstacles),
         )  # fmt: skip
         return render_frame(view, sensor_range=self.config.sensor_range)

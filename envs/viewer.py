@@ -10,7 +10,7 @@ call, never at construction (PettingZoo's ``render_test`` builds envs with ``ren
 and imageio are imported lazily and a missing one names the ``viz`` extra.
 
 Colours: robot blue, visible humans orange, humans outside the sensor range grey, goal red cross, sensor
-range green ring, trails as faded dots.
+range green ring, trails as faded dots, static obstacles (``WorldView.obstacles``) filled dark grey.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ HUMAN_HIDDEN = (170, 170, 170)
 GOAL = (214, 39, 40)
 SENSOR = (44, 160, 44)
 GRID = (235, 235, 235)
+OBSTACLE = (90, 90, 90)
 
 
 class TrailBuffer:
@@ -156,6 +157,25 @@ class _Canvas:
         else:
             patch[mask] = np.round((1.0 - alpha) * patch[mask] + alpha * col).astype(np.uint8)
 
+    def polygon(self, vertices: np.ndarray, color: tuple[int, int, int]) -> None:
+        """Fill a simple polygon (V, 2) [m] (pixel centres inside by the crossing-number rule)."""
+        px = self.to_px(np.asarray(vertices, dtype=np.float64).reshape(-1, 2))  # (V, 2) [row, col]
+        if px.shape[0] < 3 or not np.isfinite(px).all():
+            return
+        r0, r1 = max(int(np.floor(px[:, 0].min())), 0), min(int(np.ceil(px[:, 0].max())) + 1, self.h)
+        c0, c1 = max(int(np.floor(px[:, 1].min())), 0), min(int(np.ceil(px[:, 1].max())) + 1, self.w)
+        if r0 >= r1 or c0 >= c1:
+            return
+        rr, cc = np.mgrid[r0:r1, c0:c1] + 0.5
+        inside = np.zeros(rr.shape, dtype=bool)
+        a, b = px, np.roll(px, -1, axis=0)
+        for (ar, ac), (br, bc) in zip(a, b):
+            if ar == br:
+                continue
+            cross = ((ar > rr) != (br > rr)) & (cc < ac + (rr - ar) * (bc - ac) / (br - ar))
+            inside ^= cross
+        self._paint(slice(r0, r1), slice(c0, c1), inside, color, 1.0)
+
     def grid(self, spacing_m: float = 1.0) -> None:
         half_w, half_h = self.w / (2 * self.scale), self.h / (2 * self.scale)
         for x in np.arange(
@@ -220,6 +240,9 @@ def render_frame(
         human_trail = np.asarray(human_trail, dtype=np.float64)
         canvas.dots(_finite_rows(human_trail), HUMAN_VISIBLE, alpha=0.35)
         canvas.dots(_finite_rows(robot_trail), ROBOT, alpha=0.5, half=2)
+
+    for poly in getattr(view, "obstacles", ()) or ():
+        canvas.polygon(poly, OBSTACLE)
 
     if sensor_range is not None and robot_finite and np.isfinite(sensor_range):
         canvas.ring(robot_pos, float(sensor_range) + float(view.robot_radius), SENSOR)
