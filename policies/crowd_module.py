@@ -52,12 +52,14 @@ from ray.rllib.core.rl_module.apis.value_function_api import ValueFunctionAPI
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from torch import nn
+from torch.nn import functional
 
 __all__ = [
     "CROWD_MODULE_DEFAULTS",
     "CrowdAttentionGRUModule",
     "count_parameters",
     "masked_attention",
+    "reference_masked_attention",
 ]
 
 OBS_KEYS = (
@@ -106,6 +108,12 @@ def masked_attention(
 
     q: (N, Lq, D); k, v: (N, Lk, D); key_mask: (N, Lk) bool (True = real key). A query with no real key
     returns the zero vector (instead of the NaN of a fully masked softmax).
+
+    Runs on PyTorch's fused ``scaled_dot_product_attention`` with an additive -1e9 bias on masked keys
+    (exp underflows to exactly 0 in float32 whenever one key is real); the fully masked case is zeroed
+    afterwards. On CPU this is 1.6x (self-attention, 20 queries) to 2.9x (robot query) faster forward +
+    backward than explicit matmul / softmax / matmul, with the same result to float32 rounding
+    (``bench/crowd_train_throughput.py``; ``tests/crowd_policy`` checks it against the explicit form).
     """
     n, lq, d = q.shape
     lk = k.shape[1]
@@ -113,12 +121,29 @@ def masked_attention(
     qh = q.reshape(n, lq, num_heads, dh).transpose(1, 2)  # (N, h, Lq, dh)
     kh = k.reshape(n, lk, num_heads, dh).transpose(1, 2)
     vh = v.reshape(n, lk, num_heads, dh).transpose(1, 2)
+    bias = torch.zeros((n, 1, 1, lk), dtype=q.dtype, device=q.device).masked_fill(
+        ~key_mask[:, None, None, :], -1e9
+    )
+    out = functional.scaled_dot_product_attention(qh, kh, vh, attn_mask=bias)
+    out = out * key_mask.any(dim=-1).to(q.dtype)[:, None, None, None]  # all-masked queries -> 0
+    return out.transpose(1, 2).reshape(n, lq, d)
+
+
+def reference_masked_attention(
+    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch.Tensor, num_heads: int
+) -> torch.Tensor:
+    """Explicit form of :func:`masked_attention` (softmax of masked scores, weights x mask), for tests."""
+    n, lq, d = q.shape
+    lk = k.shape[1]
+    dh = d // num_heads
+    qh = q.reshape(n, lq, num_heads, dh).transpose(1, 2)
+    kh = k.reshape(n, lk, num_heads, dh).transpose(1, 2)
+    vh = v.reshape(n, lk, num_heads, dh).transpose(1, 2)
     scores = qh @ kh.transpose(-1, -2) / math.sqrt(dh)  # (N, h, Lq, Lk)
     m = key_mask[:, None, None, :]
     scores = scores.masked_fill(~m, -1e9)
-    w = torch.softmax(scores, dim=-1) * m.to(scores.dtype)  # all-masked rows -> 0
-    out = (w @ vh).transpose(1, 2).reshape(n, lq, d)
-    return out
+    w = torch.softmax(scores, dim=-1) * m.to(scores.dtype)
+    return (w @ vh).transpose(1, 2).reshape(n, lq, d)
 
 
 class _RobotHumanEncoder(nn.Module):

@@ -206,3 +206,26 @@ def test_flat_observation_gives_the_same_outputs_as_dict():
             observation_space=gym.spaces.Box(-1, 1, (371,), np.float32),
             action_space=gym.spaces.Box(-np.inf, np.inf, (2,), np.float32),
         )
+
+
+@pytest.mark.parametrize("lq", [1, 20])
+def test_fused_attention_matches_the_explicit_form_and_its_gradients(lq):
+    from crowdgrid.policies.crowd_module import masked_attention, reference_masked_attention
+
+    g = torch.Generator().manual_seed(0)
+    n, lk, d = 64, 20, 32
+    q = torch.randn(n, lq, d, generator=g, requires_grad=True)
+    k = torch.randn(n, lk, d, generator=g, requires_grad=True)
+    v = torch.randn(n, lk, d, generator=g, requires_grad=True)
+    mask = torch.rand(n, lk, generator=g) < 0.4
+    mask[:4] = False  # no visible key: output must be exactly 0, gradients finite
+    mask[4:8] = True
+    out = masked_attention(q, k, v, mask, 2)
+    ref = reference_masked_attention(q, k, v, mask, 2)
+    assert torch.allclose(out, ref, atol=1e-5), (out - ref).abs().max()
+    assert torch.all(out[:4] == 0)
+    grads = torch.autograd.grad(out.square().sum(), (q, k, v))
+    ref_grads = torch.autograd.grad(ref.square().sum(), (q, k, v))
+    for a, b in zip(grads, ref_grads):
+        assert torch.isfinite(a).all()
+        assert torch.allclose(a, b, atol=1e-4), (a - b).abs().max()
