@@ -111,9 +111,8 @@ def masked_attention(
 
     Runs on PyTorch's fused ``scaled_dot_product_attention`` with an additive -1e9 bias on masked keys
     (exp underflows to exactly 0 in float32 whenever one key is real); the fully masked case is zeroed
-    afterwards. On CPU this is 1.6x (self-attention, 20 queries) to 2.9x (robot query) faster forward +
-    backward than explicit matmul / softmax / matmul, with the same result to float32 rounding
-    (``bench/crowd_train_throughput.py``; ``tests/crowd_policy`` checks it against the explicit form).
+    afterwards. Same result as :func:`reference_masked_attention` to float32 rounding (tested with
+    gradients in ``tests/crowd_policy``); fewer, fused kernels in forward and backward.
     """
     n, lq, d = q.shape
     lk = k.shape[1]
