@@ -252,7 +252,8 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             info["future_min_distance"] = float(res.future_min_distance[0])
             self._recorder.step(
                 s.robot_position[0], s.robot_velocity[0], s.human_position[0], s.human_velocity[0],
-                truth=truth, reward=reward, cost=info["cost"],
+                truth=truth, min_future_distance=info["future_min_distance"], reward=reward,
+                cost=info["cost"],
             )  # fmt: skip
         if terminated or truncated:
             outcome = event if event in ("success", "collision") else "timeout"

@@ -44,6 +44,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from crowdgrid.envs.stats import Estimate, format_table, mean_ci, proportion_ci
 
@@ -169,6 +170,25 @@ def emergency_steps(
     close = np.linalg.norm(rel, axis=-1) < distance
     closing = np.einsum("...i,...i->...", rel, rv - hv) <= 0.0
     return (close & closing & mask).any(axis=-1)
+
+
+@njit(cache=True)
+def _density_emergency(rp, rv, hp, hv, radius, distance):  # pragma: no cover
+    """(count within ``radius``, emergency flag) of one step: :func:`local_density` (times the area) and
+    :func:`emergency_steps` for all humans active, in one pass with the same arithmetic."""
+    count = 0
+    emergency = False
+    for h in range(hp.shape[0]):
+        dx = hp[h, 0] - rp[0]
+        dy = hp[h, 1] - rp[1]
+        d = np.sqrt(dx * dx + dy * dy)
+        if d <= radius:
+            count += 1
+        rx = rp[0] - hp[h, 0]
+        ry = rp[1] - hp[h, 1]
+        if np.sqrt(rx * rx + ry * ry) < distance and rx * (rv[0] - hv[h, 0]) + ry * (rv[1] - hv[h, 1]) <= 0.0:
+            emergency = True
+    return count, emergency
 
 
 def path_length(robot_positions: np.ndarray) -> float:
@@ -385,10 +405,22 @@ class EpisodeRecorder:
             self._dmin.append(float(future_min_distance(rp, truth, human_active)))
         else:
             self._dmin.append(math.nan)
-        self._density.append(float(local_density(rp, human_position, human_active)))
-        self._emergency.append(
-            bool(emergency_steps(rp, robot_velocity, human_position, human_velocity, human_active))
-        )
+        if human_active is None and isinstance(human_position, np.ndarray) and human_position.ndim == 2:
+            count, emergency = _density_emergency(
+                rp,
+                np.asarray(robot_velocity, dtype=np.float64).reshape(2),
+                np.asarray(human_position, dtype=np.float64),
+                np.asarray(human_velocity, dtype=np.float64),
+                DENSITY_RADIUS,
+                UNSAFE_DISTANCE,
+            )
+            self._density.append(count / DENSITY_AREA)
+            self._emergency.append(bool(emergency))
+        else:
+            self._density.append(float(local_density(rp, human_position, human_active)))
+            self._emergency.append(
+                bool(emergency_steps(rp, robot_velocity, human_position, human_velocity, human_active))
+            )
         self._rewards.append(float(reward))
         self._costs.append(float(cost))
 

@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from crowdgrid.agents.groups import formation_velocities
+from crowdgrid.agents.orca import orca_kernel_serial
 from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays, obstacle_distance
@@ -100,6 +101,30 @@ def _kernel(name: str):
 
 
 _ORCA_FAST: dict[int, tuple[CrowdConfig, object]] = {}
+_ORCA_ARGS: dict[int, tuple[CrowdConfig, tuple | None]] = {}
+
+
+def _orca_kernel_args(config: CrowdConfig) -> tuple | None:
+    """``(params, geometry, links, tree)`` of the raw ORCA kernel for ``config`` (None: not available)."""
+    entry = _ORCA_ARGS.get(id(config))
+    if entry is not None and entry[0] is config:
+        return entry[1]
+    try:
+        from crowdgrid.agents.orca import orca_params, prepare_obstacles
+    except ImportError:  # pragma: no cover - only with a stand-in kernel module
+        args = None
+    else:
+        params = orca_params(
+            config.time_horizon, config.time_horizon_obst, config.dt, config.safety_space,
+            config.group_safety_space, config.collaboration,
+        )  # fmt: skip
+        polygons = [np.asarray(p, dtype=np.float64) for p in config.obstacles] or None
+        args = (params, *prepare_obstacles(polygons).arrays())
+    if len(_ORCA_ARGS) > 64:
+        _ORCA_ARGS.clear()
+    _ORCA_ARGS[id(config)] = (config, args)
+    return args
+
 
 ORCA_PRANGE = os.environ.get("CROWDGRID_SIM_PRANGE", "0") == "1"
 """Whether :func:`step` may use the ``prange`` ORCA kernel (from ``agents.orca.PARALLEL_MIN_BATCH`` envs on).
@@ -140,12 +165,8 @@ def _orca_call(config: CrowdConfig):
             )
 
     else:
-        params = orca_params(
-            config.time_horizon, config.time_horizon_obst, config.dt, config.safety_space,
-            config.group_safety_space, config.collaboration,
-        )  # fmt: skip
-        polygons = [np.asarray(p, dtype=np.float64) for p in config.obstacles] or None
-        geometry, links, tree = prepare_obstacles(polygons).arrays()
+        del orca_params, prepare_obstacles
+        params, geometry, links, tree = _orca_kernel_args(config)
 
         def fn(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
                yields, group):  # fmt: skip
@@ -252,6 +273,34 @@ def _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pr
             else:
                 out[b, i, 0] = 0.0
                 out[b, i, 1] = 0.0
+
+
+@njit(cache=True)
+def _orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
+                     neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
+                     out):  # pragma: no cover  # fmt: skip
+    """:func:`_pref_velocity` then the serial ORCA kernel (yields = ¬rushing) in one dispatch (same results
+    as the two calls); fills ``out`` (B, A, 2)."""
+    pref = np.empty_like(position)
+    _pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, pref)
+    orca_kernel_serial(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute,
+                       perceived, ~rushing, group, params, geometry, links, tree, out)  # fmt: skip
+
+
+@njit(cache=True)
+def _rollout_orca(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
+                  neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree, dt,
+                  out):  # pragma: no cover  # fmt: skip
+    """Ground-truth ORCA rollout in one dispatch: ``out.shape[2]`` steps of preferred velocities, ORCA and
+    p ← p + v·dt from (``position``, ``velocity``) (both modified), storing the human positions in ``out``
+    (B, N, steps, 2). The same arithmetic as the per-step Python loop of :func:`rollout_truth`."""
+    nxt = np.empty_like(velocity)
+    for k in range(out.shape[2]):
+        _orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
+                         neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links,
+                         tree, nxt)  # fmt: skip
+        velocity, nxt = nxt, velocity
+        _integrate_store(position, velocity, dt, out, k)
 
 
 @njit(cache=True)
@@ -426,6 +475,14 @@ def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
     position = s.position.copy()
     velocity = s.velocity.copy()
     plan = _plan(s.config)
+    args = plan.orca_args
+    if plan.orca and args is not None and not ORCA_PRANGE:  # the whole rollout in one Numba call
+        _rollout_orca(
+            position, velocity, s.goal, s.v_pref, s.rushing, plan.cap, plan.rushing_speed, s.radius,
+            s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute, s.perceived, s.group, args[0], args[1],
+            args[2], args[3], plan.dt, out,
+        )  # fmt: skip
+        return out
     if plan.orca:  # lean loop: preferred velocities + the ORCA kernel, one fused integrate-and-store pass
         pref = np.empty_like(position)
         yields = ~s.rushing
@@ -697,6 +754,7 @@ class _Plan:
 
     orca: bool  # ORCA without groups: preferred velocities + the kernel called directly
     orca_fn: object
+    orca_args: tuple | None  # (params, geometry, links, tree) of the raw kernel, or None
     cap: float  # preferred-speed cap [m/s] (<= 0: none)
     rushing_speed: float
     sensor_range: float
@@ -732,6 +790,7 @@ def _plan(config: CrowdConfig) -> _Plan:
     plan = _Plan(
         orca=config.human_model == "orca" and not config.groups,
         orca_fn=_orca_call(config) if config.human_model == "orca" else None,
+        orca_args=_orca_kernel_args(config) if config.human_model == "orca" else None,
         cap=-1.0 if cap is None else float(cap),
         rushing_speed=float(config.rushing_speed),
         sensor_range=float(config.sensor_range),
@@ -804,7 +863,15 @@ def step(
     # 1. action
     action = clip_actions(actions, state.robot_v_pref)
     # 2. human velocities from the state at t
-    if plan.orca:
+    if plan.orca and plan.orca_args is not None and not ORCA_PRANGE:
+        new_velocity = np.empty_like(position)
+        a = plan.orca_args
+        _orca_velocities(
+            position, state.velocity, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed,
+            state.radius, state.max_speed, state.neighbor_dist, state.max_neighbors, state.compute,
+            state.perceived, state.group, a[0], a[1], a[2], a[3], new_velocity,
+        )  # fmt: skip
+    elif plan.orca:
         pref = np.empty_like(position)
         _pref_velocity(position, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed, pref)
         new_velocity = plan.orca_fn(
