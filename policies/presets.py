@@ -55,16 +55,17 @@ class Preset:
     """SGD minibatch size [env steps]."""
     num_epochs: int = 4
     """SGD passes over each train batch."""
-    lr: float = 5e-4
-    """Adam learning rate of actor and reward critic."""
+    lr: float | list[list[float]] = 5e-4
+    """Adam learning rate of actor and reward critic, or a piecewise-linear schedule
+    ``[[env_step, lr], ...]`` (RLlib semantics: first point at step 0, last value held)."""
     gamma: float = 0.99
     """Discount factor (also for the cost GAE)."""
     lambda_: float = 0.95
     """GAE λ (also for the cost GAE)."""
     clip_param: float = 0.2
     """PPO ratio clip ε."""
-    entropy_coeff: float = 0.01
-    """Entropy bonus weight."""
+    entropy_coeff: float | list[list[float]] = 0.01
+    """Entropy bonus weight, or a piecewise-linear schedule ``[[env_step, coeff], ...]`` as for ``lr``."""
     vf_loss_coeff: float = 0.5
     """Reward-critic loss weight."""
     vf_clip_param: float = 10.0
@@ -113,12 +114,16 @@ class Preset:
             raise ValueError(
                 f"minibatch_size ({self.minibatch_size}) exceeds train_batch_size ({self.train_batch_size})"
             )
+        for name in ("lr", "entropy_coeff"):
+            value = getattr(self, name)
+            if isinstance(value, (list, tuple)):
+                object.__setattr__(self, name, _check_schedule(name, value))
+            elif not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0 or a schedule, got {value!r}")
         for name in (
-            "lr",
             "gamma",
             "lambda_",
             "clip_param",
-            "entropy_coeff",
             "vf_loss_coeff",
             "vf_clip_param",
         ):
@@ -218,6 +223,22 @@ def load_preset(path: str | Path) -> Preset:
     return Preset.from_dict(_restore(data))
 
 
+def _check_schedule(name: str, value: Any) -> list[list[float]]:
+    """Validate a ``[[env_step, value], ...]`` schedule: first step 0, increasing steps, values >= 0."""
+    points = [list(p) for p in value]
+    if not points or any(len(p) != 2 for p in points):
+        raise ValueError(
+            f"{name} schedule must be a non-empty list of [env_step, value] pairs, got {value!r}"
+        )
+    steps = [p[0] for p in points]
+    if steps[0] != 0 or any(b <= a for a, b in zip(steps[:-1], steps[1:])):
+        raise ValueError(f"{name} schedule must start at env step 0 with increasing steps, got {steps}")
+    for _, v in points:
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{name} schedule values must be finite numbers >= 0, got {v!r}")
+    return [[int(step), float(v)] for step, v in points]
+
+
 def _plain(value: Any) -> Any:
     """YAML-safe copy: tuples → lists, inf → the string 'inf'."""
     if isinstance(value, Mapping):
@@ -256,6 +277,20 @@ register_preset(
 )
 register_preset(
     Preset(
+        name="grid-v2",
+        description="'grid', entropy bonus annealed to 0 and decaying lr: near-greedy late training",
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=512,
+        num_epochs=4,
+        lr=[[0, 5e-4], [1_000_000, 5e-5]],
+        entropy_coeff=[[0, 0.01], [600_000, 0.0]],
+        checkpoint_every=25,
+    )
+)
+register_preset(
+    Preset(
         name="grid-cnn",
         description="Same as 'grid' with a small CNN encoder over the one-hot grid",
         model_config={"encoder": "cnn", "conv_filters": (32, 32), "hidden": (256,), "activation": "relu"},
@@ -278,6 +313,32 @@ register_preset(
             "lambda_optimizer": "sgd",
             "lambda_max": 100.0,
             "cost_window": 100,
+        },
+    )
+)
+register_preset(
+    Preset(
+        name="grid-lag-v2",
+        description="PPO-Lag on the obstacle site: standardised cost advantages, SGD λ in [0, 2], d = 0.1",
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=512,
+        lr=5e-4,
+        checkpoint_every=25,
+        lagrange={
+            # d between the scripted floor (cautious robot: 0.00 collisions / episode) and PPO (~0.2)
+            "cost_limit": 0.1,
+            "lambda_init": 0.0,
+            # SGD: the violation J_c - d can be +0.9 early but only -d below the limit, so a large step
+            # and a small cap keep λ from winding up (descends 0.2 per iteration at J_c = 0)
+            "lagrange_lr": 2.0,
+            "lambda_optimizer": "sgd",
+            "lambda_max": 2.0,
+            # Ã_c on the same scale as PPO's standardised Ã_r, so λ = 1 weighs cost like reward (the seed)
+            "standardize_cost_adv": True,
+            "cost_lr": 5e-4,
+            "cost_window": 500,  # ~ one iteration's episodes: J_c with a standard error of ~0.015
         },
     )
 )

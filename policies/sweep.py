@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -129,7 +130,14 @@ def sweep(
         tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent),
         run_config=tune.RunConfig(storage_path=str(Path(output).resolve()), name="sweep", verbose=0),
     )
-    results = tuner.fit()
+    # Ray >= 2.x raises DeprecationWarning when TUNE_RESULT_DIR is set (it is unused: storage_path wins);
+    # hide it from Tune for the duration of the fit only.
+    saved = os.environ.pop("TUNE_RESULT_DIR", None)
+    try:
+        results = tuner.fit()
+    finally:
+        if saved is not None:
+            os.environ["TUNE_RESULT_DIR"] = saved
     rows: dict[str, dict[str, list[float]]] = {}
     for res in results:
         params = res.config["params"]
