@@ -27,7 +27,86 @@ from crowdgrid.agents.orca import orca_step
 from crowdgrid.agents.protocols import RobotPlanner, WorldView
 from crowdgrid.agents.social_force import social_force_step
 
-__all__ = ["ORCARobot", "SocialForceRobot", "make_planner", "planner_names", "register_planner"]
+__all__ = [
+    "PERCEPTIONS",
+    "REFERENCE_OPTIONS",
+    "HumanMemory",
+    "ORCARobot",
+    "SocialForceRobot",
+    "make_planner",
+    "planner_names",
+    "register_planner",
+]
+
+
+PERCEPTIONS = ("visible", "memory", "all")
+"""Which humans a planner reacts to (``perception=``):
+
+* ``"visible"`` — only the humans flagged ``human_visible`` now (inside the sensor range), with their
+  true state;
+* ``"memory"`` — every slot of CrowdNav++'s ``last_human_states``
+  (``crowd_sim_var_num.update_last_human_states``, "Plan A"): a visible human with its true state; a
+  human unseen since the episode began at the placeholder (15, 15) m with v = 0 and r = 0.3 m; a human
+  seen before but not now at its last seen state, extrapolated at its last seen velocity
+  (``p ← p + v·dt`` every step). The reference robot's ORCA / SF policies get this array
+  (``robot.act(last_human_states)``);
+* ``"all"`` — every human with its true state (no sensor range).
+"""
+REFERENCE_OPTIONS: dict[str, dict[str, object]] = {
+    "orca": {"perception": "memory", "frozen_radii": True},
+    "sf": {"perception": "memory"},
+}
+"""Planner options that reproduce the reference robots (CrowdNav++ / GenSafeNav ``ORCA`` and
+``social_force`` on ``last_human_states``): ``make_planner(name, **REFERENCE_OPTIONS[name])``. Not the
+defaults: spec ``crowd.md`` §6.5 has the robots act on the visible humans, and frozen radii are a defect
+(like spec §9's quirks) kept only to compare with the paper's Tables I–II."""
+PLACEHOLDER_POSITION = (15.0, 15.0)
+"""CrowdNav++'s position [m] for a human not seen since reset (``update_last_human_states``, reset branch)."""
+PLACEHOLDER_RADIUS = 0.3
+"""CrowdNav++'s radius [m] for that placeholder."""
+
+
+class HumanMemory:
+    """CrowdNav++'s ``last_human_states`` (see :data:`PERCEPTIONS`, ``"memory"``) kept from world views.
+
+    ``update(world)`` is called once per env step, on the post-step world; the first call after
+    :meth:`reset` (or when the human count changes) is the env's reset branch.
+    """
+
+    def __init__(self) -> None:
+        self.position: np.ndarray | None = None
+        self.velocity: np.ndarray | None = None
+        self.radius: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget everything (a new episode)."""
+        self.position = self.velocity = self.radius = None
+
+    def update(self, world: WorldView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Remembered (N, 2) positions [m], (N, 2) velocities [m/s] and (N,) radii [m] of every slot."""
+        hp = np.asarray(world.human_position, dtype=np.float64).reshape(-1, 2)
+        hv = np.asarray(world.human_velocity, dtype=np.float64).reshape(-1, 2)
+        hr = np.asarray(world.human_radius, dtype=np.float64).reshape(-1)
+        visible = np.asarray(world.human_visible, dtype=bool).reshape(-1)
+        n = hp.shape[0]
+        if visible.shape[0] != n:
+            raise ValueError("world.human_visible must have one entry per human")
+        if self.position is None or self.position.shape[0] != n:
+            self.position = np.tile(np.asarray(PLACEHOLDER_POSITION, dtype=np.float64), (n, 1))
+            self.velocity = np.zeros((n, 2))
+            self.radius = np.full(n, PLACEHOLDER_RADIUS)
+        else:
+            self.position = self.position + self.velocity * float(world.dt)
+        self.position[visible] = hp[visible]
+        self.velocity[visible] = hv[visible]
+        self.radius[visible] = hr[visible]
+        return self.position.copy(), self.velocity.copy(), self.radius.copy()
+
+
+def _check_perception(perception: str) -> str:
+    if perception not in PERCEPTIONS:
+        raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
+    return perception
 
 
 def _visible(world: WorldView) -> np.ndarray:
@@ -37,12 +116,23 @@ def _visible(world: WorldView) -> np.ndarray:
     return np.flatnonzero(visible)
 
 
-def _stack_robot_and_humans(world: WorldView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(1, 1 + H, 2) positions, velocities and (1, 1 + H) radii: robot first, then the visible humans."""
-    idx = _visible(world)
-    hp = np.asarray(world.human_position, dtype=np.float64).reshape(-1, 2)[idx]
-    hv = np.asarray(world.human_velocity, dtype=np.float64).reshape(-1, 2)[idx]
-    hr = np.asarray(world.human_radius, dtype=np.float64).reshape(-1)[idx]
+def _stack_robot_and_humans(
+    world: WorldView, perception: str = "visible", memory: HumanMemory | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(1, 1 + H, 2) positions, velocities and (1, 1 + H) radii: robot first, then the perceived humans."""
+    if perception == "memory":
+        if memory is None:
+            raise ValueError("perception='memory' needs a HumanMemory")
+        hp, hv, hr = memory.update(world)
+    else:
+        if perception == "visible":
+            idx = _visible(world)
+        else:
+            _visible(world)  # shape check
+            idx = np.arange(np.asarray(world.human_position).reshape(-1, 2).shape[0])
+        hp = np.asarray(world.human_position, dtype=np.float64).reshape(-1, 2)[idx]
+        hv = np.asarray(world.human_velocity, dtype=np.float64).reshape(-1, 2)[idx]
+        hr = np.asarray(world.human_radius, dtype=np.float64).reshape(-1)[idx]
     position = np.concatenate([np.asarray(world.robot_position, dtype=np.float64).reshape(1, 2), hp])[None]
     velocity = np.concatenate([np.asarray(world.robot_velocity, dtype=np.float64).reshape(1, 2), hv])[None]
     radius = np.concatenate([[float(world.robot_radius)], hr])[None]
@@ -66,10 +156,18 @@ class ORCARobot:
     Args:
         safety_space: s [m] in r̂ = r + 0.01 + s (robot and humans).
         neighbor_dist: D [m].
-        max_neighbors: M.
+        max_neighbors: M; ``None`` = every perceived human (CrowdNav++ sets M to the number of humans).
         time_horizon: τ [s].
         time_horizon_obst: τ_o [s].
         collaboration: c ∈ (0, 1] (0.5: reciprocal).
+        perception: which humans it reacts to, see :data:`PERCEPTIONS`.
+        human_velocities: use the humans' velocities (True, as CrowdNav's policy does) or treat them as
+            standing still (False).
+        frozen_radii: reuse the radii of the first call while the number of perceived humans stays the same,
+            across episodes too (``reset`` keeps them). CrowdNav / CrowdNav++'s ``ORCA.predict`` builds its
+            RVO2 simulator only when ``getNumAgents()`` changes and afterwards sets positions and
+            velocities only; with ``perception="memory"`` (always N slots) the radii of the first step of
+            the first episode are used for the whole evaluation (placeholders: 0.3 m).
     """
 
     def __init__(
@@ -77,29 +175,46 @@ class ORCARobot:
         *,
         safety_space: float = 0.15,
         neighbor_dist: float = 10.0,
-        max_neighbors: int = 10,
+        max_neighbors: int | None = 10,
         time_horizon: float = 5.0,
         time_horizon_obst: float = 5.0,
         collaboration: float = 0.5,
+        perception: str = "visible",
+        human_velocities: bool = True,
+        frozen_radii: bool = False,
     ) -> None:
-        if max_neighbors < 0:
-            raise ValueError(f"max_neighbors must be >= 0, got {max_neighbors}")
+        if max_neighbors is not None and max_neighbors < 0:
+            raise ValueError(f"max_neighbors must be >= 0 or None, got {max_neighbors}")
         if not neighbor_dist >= 0.0:
             raise ValueError(f"neighbor_dist must be >= 0, got {neighbor_dist}")
+        if not 0.0 < collaboration <= 1.0:
+            raise ValueError(f"collaboration must be in (0, 1], got {collaboration}")
         self.safety_space = float(safety_space)
         self.neighbor_dist = float(neighbor_dist)
-        self.max_neighbors = int(max_neighbors)
+        self.max_neighbors = None if max_neighbors is None else int(max_neighbors)
         self.time_horizon = float(time_horizon)
         self.time_horizon_obst = float(time_horizon_obst)
         self.collaboration = float(collaboration)
+        self.perception = _check_perception(perception)
+        self.human_velocities = bool(human_velocities)
+        self.frozen_radii = bool(frozen_radii)
+        self._memory = HumanMemory()
+        self._sim_radius: np.ndarray | None = None  # radii the "simulator" was built with (frozen_radii)
 
     def reset(self, seed: int | None = None) -> None:
-        """Stateless; nothing to forget."""
+        """Forget the remembered humans (``perception="memory"``); otherwise stateless."""
+        self._memory.reset()
 
     def act(self, observation: dict[str, np.ndarray], world: WorldView) -> np.ndarray:
         """Velocity command (2,) [m/s], ‖·‖ ≤ v_pref."""
         _check_world(world)
-        position, velocity, radius = _stack_robot_and_humans(world)
+        position, velocity, radius = _stack_robot_and_humans(world, self.perception, self._memory)
+        if not self.human_velocities:
+            velocity[0, 1:] = 0.0
+        if self.frozen_radii:
+            if self._sim_radius is None or self._sim_radius.shape != radius.shape:
+                self._sim_radius = radius.copy()
+            radius = self._sim_radius.copy()
         n = position.shape[1]
         to_goal = np.asarray(world.robot_goal, dtype=np.float64) - position[0, 0]
         dist = float(np.hypot(*to_goal))
@@ -110,6 +225,7 @@ class ORCARobot:
         max_speed = np.full((1, n), v_pref)
         compute = np.zeros((1, n), dtype=bool)
         compute[0, 0] = True
+        m = n - 1 if self.max_neighbors is None else self.max_neighbors
         out = orca_step(
             position,
             velocity,
@@ -117,7 +233,7 @@ class ORCARobot:
             pref,
             max_speed,
             np.full((1, n), self.neighbor_dist),
-            np.full((1, n), self.max_neighbors, dtype=np.int64),
+            np.full((1, n), m, dtype=np.int64),
             compute,
             np.ones((1, n), dtype=bool),
             np.ones((1, n), dtype=bool),
@@ -138,20 +254,28 @@ class SocialForceRobot:
         A: interaction strength [m/s²].
         B: interaction range [m].
         KI: inverse relaxation time [1/s].
+        perception: which humans it reacts to, see :data:`PERCEPTIONS`.
     """
 
-    def __init__(self, *, A: float = 2.0, B: float = 1.0, KI: float = 1.0) -> None:
+    def __init__(
+        self, *, A: float = 2.0, B: float = 1.0, KI: float = 1.0, perception: str = "visible"
+    ) -> None:
+        if not B > 0.0:
+            raise ValueError(f"B must be > 0, got {B}")
         self.A = float(A)
         self.B = float(B)
         self.KI = float(KI)
+        self.perception = _check_perception(perception)
+        self._memory = HumanMemory()
 
     def reset(self, seed: int | None = None) -> None:
-        """Stateless; nothing to forget."""
+        """Forget the remembered humans (``perception="memory"``); otherwise stateless."""
+        self._memory.reset()
 
     def act(self, observation: dict[str, np.ndarray], world: WorldView) -> np.ndarray:
         """Velocity command (2,) [m/s], ‖·‖ ≤ v_pref."""
         _check_world(world)
-        position, velocity, radius = _stack_robot_and_humans(world)
+        position, velocity, radius = _stack_robot_and_humans(world, self.perception, self._memory)
         n = position.shape[1]
         goal = position.copy()
         goal[0, 0] = np.asarray(world.robot_goal, dtype=np.float64)

@@ -4,13 +4,22 @@ Runs :func:`crowdgrid.agents.planners.make_planner` ``"orca"`` and ``"sf"`` for 
 distribution and under each OOD preset (``rushing``, ``social_force``, ``groups``) with
 :func:`crowdgrid.envs.evaluation.evaluate`, prints SR / CR / TR / NT / PL / ITR / SD with 95 % intervals next
 to the paper's rows (Yao et al., CoRL 2025, Tables I-II = spec ``crowd.md`` §10), and writes
-``runs/crowd_baselines/baselines{_faithful}.md`` and ``.csv``.
+``runs/crowd_baselines/baselines{_faithful}{_reference}.md`` and ``.csv``.
+
+``--reference`` builds the planners with :data:`crowdgrid.agents.planners.REFERENCE_OPTIONS` (the
+CrowdNav++ robots on ``last_human_states``, ORCA with frozen simulator radii). The ``PL+jump`` column adds,
+per episode, the distance from the robot's final position to the next episode's start (the last episode
+wraps to the first): CrowdNav++'s ``test.py`` sums ``‖last_pos − obs.robot_node[:2]‖`` after every step of
+an auto-resetting vector env, so its final term is that jump; compare the paper's PL with ``PL+jump``
+(see ``examples/crowd_baseline_hypotheses.py``). The parity table checks spec §8.5's ±4 points on
+SR / CR / TR.
 
 Usage::
 
     python examples/crowd_baselines.py                      # 500 episodes per setting (2 seeds x 250)
     python examples/crowd_baselines.py --faithful           # reference quirks on (spec §9)
     python examples/crowd_baselines.py --protocol paper     # 5 seeds x 250 = 1250 episodes
+    python examples/crowd_baselines.py --protocol paper --faithful --reference   # the reference robots
     python examples/crowd_baselines.py --episodes 20 --seeds 0 --settings default   # quick look
     python examples/crowd_baselines.py --itr-horizons --episodes 100 --seeds 0   # ITR/SD vs horizon k
 """
@@ -18,13 +27,17 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from crowdgrid.envs.evaluation import EvaluationResult, evaluate
 from crowdgrid.envs.metrics import METRIC_COLUMNS, metrics_table
+from crowdgrid.envs.stats import mean_ci
 
 SETTINGS = {
     "default": ("in-dist.", "crowdgrid/CrowdNav-v0"),
@@ -62,6 +75,8 @@ class Args:
     """Planners to run."""
     faithful: bool = False
     """Restore the reference quirks (spec §9)."""
+    reference: bool = False
+    """Planners with :data:`crowdgrid.agents.planners.REFERENCE_OPTIONS`."""
     itr_horizons: bool = False
     """Diagnostic instead of the table: ITR/SD when only the k-th ground-truth step counts (k = 1..5)."""
     out: Path = Path("runs/crowd_baselines")
@@ -77,9 +92,53 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=d.settings)
     p.add_argument("--methods", nargs="+", choices=list(METHODS), default=d.methods)
     p.add_argument("--faithful", action="store_true")
+    p.add_argument("--reference", action="store_true")
     p.add_argument("--itr-horizons", action="store_true")
     p.add_argument("--out", type=Path, default=d.out)
     return Args(**vars(p.parse_args(argv)))
+
+
+class PathTracker:
+    """Wraps a planner and records each episode's start and final robot positions (for ``PL+jump``).
+
+    The final position is the last seen position plus the last command × dt (the command is already
+    within v_pref, so the env applies it unchanged up to float32 rounding).
+    """
+
+    def __init__(self, planner) -> None:
+        self.planner = planner
+        self.starts: list[np.ndarray] = []
+        self.ends: list[np.ndarray] = []
+
+    def reset(self, seed: int | None = None) -> None:
+        self.planner.reset(seed=seed)
+        self._new = True
+
+    def act(self, observation, world):
+        action = self.planner.act(observation, world)
+        if self._new:
+            self.starts.append(np.asarray(world.robot_position, dtype=np.float64).copy())
+            self.ends.append(self.starts[-1].copy())
+            self._new = False
+        self.ends[-1] = np.asarray(world.robot_position, dtype=np.float64) + np.asarray(action) * world.dt
+        return action
+
+    def jumps(self) -> np.ndarray:
+        """(episodes,) distance [m] from each episode's final position to the next episode's start."""
+        return np.linalg.norm(np.array(self.ends) - np.roll(np.array(self.starts), -1, axis=0), axis=1)
+
+
+def parity_row(setting: str, method: str, res: EvaluationResult) -> dict[str, object]:
+    """Spec §8.5: |ours − paper| ≤ 4 points on SR, CR and TR."""
+    summary = res.summary
+    row: dict[str, object] = {"setting": SETTINGS[setting][0], "method": METHODS[method]}
+    ok = True
+    for i, c in enumerate(("SR", "CR", "TR")):
+        delta = summary[c].mean - PAPER[(setting, method)][i]  # summary rates are in %
+        row[f"Δ{c}"] = f"{delta:+.2f}"
+        ok &= abs(delta) <= 4.0
+    row["within ±4"] = "yes" if ok else "no"
+    return row
 
 
 def paper_row(setting: str, method: str) -> dict[str, object]:
@@ -87,6 +146,8 @@ def paper_row(setting: str, method: str) -> dict[str, object]:
     row: dict[str, object] = {"setting": SETTINGS[setting][0], "method": f"{METHODS[method]} (paper)"}
     for c, v in zip(METRIC_COLUMNS, values):
         row[c] = "–" if v is None else f"{v:.2f}"
+        if c == "PL":
+            row["PL+jump"] = "–"
     return row
 
 
@@ -136,7 +197,7 @@ def itr_by_horizon(args: Args) -> None:
 
 
 def main(argv: list[str] | None = None) -> list[EvaluationResult]:
-    from crowdgrid.agents.planners import make_planner
+    from crowdgrid.agents.planners import REFERENCE_OPTIONS, make_planner
 
     args = parse_args(argv)
     if args.itr_horizons:
@@ -145,14 +206,18 @@ def main(argv: list[str] | None = None) -> list[EvaluationResult]:
     results: list[EvaluationResult] = []
     rows: list[dict[str, object]] = []
     csv_rows: list[dict[str, object]] = []
-    suffix = " [faithful]" if args.faithful else ""
+    suffix = (", faithful" if args.faithful else "") + (", reference planner" if args.reference else "")
+    parity: list[dict[str, object]] = []
     for setting in args.settings:
         label, env_id = SETTINGS[setting]
         for method in args.methods:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), os.times()
+            tracker = PathTracker(
+                make_planner(method, **(REFERENCE_OPTIONS[method] if args.reference else {}))
+            )
             res = evaluate(
                 env_id,
-                make_planner(method),
+                tracker,
                 episodes=args.episodes,
                 seeds=args.seeds,
                 protocol=args.protocol,
@@ -161,20 +226,31 @@ def main(argv: list[str] | None = None) -> list[EvaluationResult]:
             )
             results.append(res)
             wall = time.perf_counter() - t0
+            c1 = os.times()
+            cpu = (c1.user + c1.system + c1.children_user + c1.children_system) - (
+                c0.user + c0.system + c0.children_user + c0.children_system
+            )
             print(
                 f"{label:10s} {METHODS[method]:5s}: {len(res.records)} episodes, {res.env_steps} steps "
-                f"in {wall:.1f} s",
+                f"in {wall:.1f} s wall, {cpu:.1f} s CPU; load average {os.getloadavg()[0]:.1f}",
                 file=sys.stderr,
             )
             ours = res.row(setting=label, method=f"{METHODS[method]} (ours{suffix})")
+            paths = np.array([r.path_length for r in res.records])
+            ours["PL+jump"] = mean_ci(paths + tracker.jumps()).format(2)
             rows += [ours, paper_row(setting, method)]
-            csv_rows.append({**ours, "episodes": len(res.records), "faithful": args.faithful})
+            parity.append(parity_row(setting, method, res))
+            csv_rows.append(
+                {**ours, "episodes": len(res.records), "faithful": args.faithful, "reference": args.reference}
+            )
     table = metrics_table(rows)
     n_eps = len(results[0].records) if results else 0
     header = (
         f"Crowd baselines, {n_eps} episodes per row (ours: mean ± 95 % CI half-width; paper: 1250 episodes). "
-        "SR/CR/TR/ITR in %, NT in s, PL and SD in m.\n\n"
+        "SR/CR/TR/ITR in %, NT in s, PL and SD in m. PL+jump: PL as the reference's test loop sums it "
+        "(compare with the paper's PL).\n\n"
     )
+    table += "\nSpec §8.5 parity (ours − paper, points):\n\n" + metrics_table(parity)
     extra_rows = [
         {"env": r.env, "method": r.policy, "density": r.summary["density"], "unsafe": r.summary["unsafe"]}
         for r in results
@@ -185,7 +261,7 @@ def main(argv: list[str] | None = None) -> list[EvaluationResult]:
     )
     print(header + table + extra)
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = "baselines_faithful" if args.faithful else "baselines"
+    stem = "baselines" + ("_faithful" if args.faithful else "") + ("_reference" if args.reference else "")
     (args.out / f"{stem}.md").write_text(header + table + extra)
     (args.out / f"{stem}.csv").write_text(metrics_table(csv_rows, fmt="csv"))
     print(f"wrote {args.out / stem}.md and .csv", file=sys.stderr)
