@@ -304,6 +304,17 @@ def _rollout_orca(position, velocity, goal, v_pref, rushing, cap, rush_speed, ra
 
 
 @njit(cache=True)
+def _any_arrived(position, goal, radius, b):  # pragma: no cover
+    """Some human of env b is within its radius of its goal (the respawn test of :mod:`scenarios`)."""
+    for h in range(radius.shape[1] - 1):
+        gx = goal[b, h, 0] - position[b, h, 0]
+        gy = goal[b, h, 1] - position[b, h, 1]
+        if gx * gx + gy * gy < radius[b, h] * radius[b, h]:
+            return True
+    return False
+
+
+@njit(cache=True)
 def _advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential, path_length,
              stepping, dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward,
              crowdnavpp, discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
@@ -911,6 +922,9 @@ def step(
         for b in np.flatnonzero(respawn_check):
             if goal_change[b]:
                 scenarios.change_goals(state, int(b), rngs[b])
+                # respawn only re-creates humans at their goal (no draws otherwise): skip the call if none is
+                if not (plan.groups or _any_arrived(position, state.goal, state.radius, b)):
+                    continue
             respawned[b] = scenarios.respawn(state, int(b), rngs[b])
         if state.uncertainty is not None and respawned.any():
             state.uncertainty.respawn(respawned)

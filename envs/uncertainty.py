@@ -206,6 +206,32 @@ def _observe_cv_fused(
     )  # fmt: skip
 
 
+@njit(cache=True)
+def _clear_rows(sel, index, use_index, init_radius, history_mask, past_valid, prediction_valid, radius,
+                predictions, delta, weights, expert_index):  # fmt: skip
+    """In-place twin of the boolean-mask assignments of :meth:`UncertaintyPipeline._clear` for the (b, h)
+    rows with ``sel[b, h]``; ``expert_index`` ← ``index`` (``use_index``) or 0. Touches only those rows."""
+    B, N = sel.shape
+    K = delta.shape[2]
+    M = delta.shape[3]
+    w0 = 1.0 / M
+    for b in range(B):
+        for h in range(N):
+            if not sel[b, h]:
+                continue
+            history_mask[b, h, :] = False
+            past_valid[b, h, :] = False
+            prediction_valid[b, h] = False
+            for k in range(K):
+                radius[b, h, k] = 0.0
+                predictions[b, h, k, 0] = 0.0
+                predictions[b, h, k, 1] = 0.0
+                for m in range(M):
+                    delta[b, h, k, m] = init_radius[k]
+                    weights[b, h, k, m] = w0
+                expert_index[b, h, k] = index[b, h, k] if use_index else 0
+
+
 class UncertaintyPipeline:
     """Predictor + per-(env, human, step) conformal radii for B envs with N human slots (crowd.md §3).
 
@@ -273,6 +299,7 @@ class UncertaintyPipeline:
         self._loss_seed = aci_loss == "seed"
         self._mode_mean = mode == "mean"
         self._zeros = np.zeros((B, N, K))
+        self._no_index = np.zeros((1, 1, 1), np.int64)  # placeholder index for respawns (expert j = 0)
         self.state = UncertaintyState(
             history=np.zeros((B, N, HISTORY_LENGTH, 2)),
             history_mask=np.zeros((B, N, HISTORY_LENGTH), bool),
@@ -331,6 +358,22 @@ class UncertaintyPipeline:
         s.weights[sel] = 1.0 / self.gammas.size
         s.index[sel] = index[sel]
 
+    def _clear_fast(self, sel: np.ndarray, index: np.ndarray, use_index: bool) -> None:
+        """:meth:`_clear` in one Numba pass over the selected rows (same results)."""
+        s = self.state
+        if not (
+            s.history_mask.flags.c_contiguous
+            and s.predictions.flags.writeable
+            and s.radius.flags.writeable
+            and s.prediction_valid.flags.writeable
+        ):  # pragma: no cover - arrays replaced from outside: keep the numpy path
+            self._clear(sel, index if use_index else np.zeros_like(s.index))
+            return
+        _clear_rows(
+            np.ascontiguousarray(sel, dtype=np.bool_), index, use_index, self.init_radius, s.history_mask,
+            s.past_valid, s.prediction_valid, s.radius, s.predictions, s.delta, s.weights, s.index,
+        )  # fmt: skip
+
     def reset(self, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
         """Clear history, stored predictions and conformal state of the given envs ((B,) bool; None = all)."""
         B, N, K = self.num_envs, self.num_humans, self.horizon
@@ -339,8 +382,9 @@ class UncertaintyPipeline:
         envs = np.asarray(envs, dtype=bool)
         if envs.shape != (B,):
             raise ValueError(f"envs must be a ({B},) bool mask, got shape {envs.shape}")
-        index = rng.integers(self.gammas.size, size=(B, N, K))  # j uniform (all experts start equal)
-        self._clear(np.broadcast_to(envs[:, None], (B, N)), index)
+        # j uniform (all experts start equal); drawn for every slot so the generator's stream is unchanged
+        index = rng.integers(self.gammas.size, size=(B, N, K))
+        self._clear_fast(np.repeat(envs[:, None], N, axis=1), index, True)
 
     def respawn(self, mask: np.ndarray) -> None:
         """Humans re-created this step ((B, N) bool): fresh history and estimators (radii back to 0.1·k m).
@@ -352,7 +396,7 @@ class UncertaintyPipeline:
             shape = (self.num_envs, self.num_humans)
             raise ValueError(f"respawn mask must have shape {shape}, got {mask.shape}")
         if mask.any():
-            self._clear(mask, np.zeros((self.num_envs, self.num_humans, self.horizon), np.int64))
+            self._clear_fast(mask, self._no_index, False)
 
     def observe(
         self,
