@@ -34,6 +34,11 @@ from numba import njit
 
 from crowdgrid.agents.groups import formation_velocities
 from crowdgrid.agents.orca import orca_kernel_serial
+
+try:  # the cost module's kernel, called from the fused Numba step below
+    from crowdgrid.envs.cost import _intrusion as _cost_intrusion
+except ImportError:  # pragma: no cover - renamed/removed: the step falls back to intrusion_cost
+    _cost_intrusion = None
 from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays, obstacle_distance
@@ -304,6 +309,57 @@ def _rollout_orca(position, velocity, goal, v_pref, rushing, cap, rush_speed, ra
 
 
 @njit(cache=True)
+def _step_orca_advance(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
+                       neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
+                       robot_action, step_count, potential, path_length, stepping, dt, max_steps,
+                       danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
+                       discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
+                       respawn_check, obstacle_edges, obstacle_starts):  # pragma: no cover  # fmt: skip
+    """Steps 2–5 in one dispatch: :func:`_orca_velocities` then :func:`_advance` (same results as the two
+    calls; used when no human is API-driven). Returns ``n_check``."""
+    new_velocity = np.empty_like(position)
+    _orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
+                     neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
+                     new_velocity)  # fmt: skip
+    return _advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential,
+                    path_length, stepping, dt, max_steps, danger_distance, potential_factor,
+                    collision_penalty, success_reward, crowdnavpp, discomfort, period, groups, reward, event,
+                    terminated, truncated, d_min, goal_change, respawn_check, obstacle_edges,
+                    obstacle_starts)  # fmt: skip
+
+
+@njit(cache=True)
+def _cost_finish(position, radius, visible, predictions, conformal_radius, prediction_valid, kc, comfort,
+                 scale, reward, terminated, truncated, episode_return, episode_cost, cost, cost_current,
+                 cost_predicted, done):  # pragma: no cover  # fmt: skip
+    """:func:`_cost_depths` (the cost module's kernel on the state's slices) then :func:`_finish`, in one
+    dispatch (same results)."""
+    B = position.shape[0]
+    current = np.empty(B)
+    predicted = np.empty(B)
+    _cost_intrusion(position[:, -1], radius[:, -1], position[:, :-1], radius[:, :-1], visible,
+                    predictions[:, :, :kc], conformal_radius[:, :, :kc], prediction_valid, comfort, current,
+                    predicted)  # fmt: skip
+    _finish(reward, current, predicted, scale, terminated, truncated, episode_return, episode_cost, cost,
+            cost_current, cost_predicted, done)  # fmt: skip
+
+
+_ONES: dict[int, np.ndarray] = {}
+
+
+def _all_stepping(B: int) -> np.ndarray:
+    """A shared, read-only (B,) True array (``stepping`` when no env resets)."""
+    ones = _ONES.get(B)
+    if ones is None:
+        ones = np.ones(B, bool)
+        ones.flags.writeable = False
+        if len(_ONES) > 64:
+            _ONES.clear()
+        _ONES[B] = ones
+    return ones
+
+
+@njit(cache=True)
 def _any_arrived(position, goal, radius, b):  # pragma: no cover
     """Some human of env b is within its radius of its goal (the respawn test of :mod:`scenarios`)."""
     for h in range(radius.shape[1] - 1):
@@ -537,10 +593,13 @@ def _visibility(position, radius, sensor_range, out):  # pragma: no cover
             out[b, h] = math.sqrt(dx * dx + dy * dy) - radius[b, h] - radius[b, N] <= sensor_range
 
 
-def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: bool) -> np.ndarray | None:
+def _sense(
+    state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: bool, plan: _Plan | None = None
+) -> np.ndarray | None:
     """Step 7: visibility, predictions + conformal radii. Returns the ground-truth rollout if computed."""
     cfg = state.config
-    plan = _plan(cfg)
+    if plan is None:
+        plan = _plan(cfg)
     _visibility(state.position, state.radius, plan.sensor_range, state.visible)
     truth = rollout_truth(state, max(cfg.predict_steps, ITR_STEPS)) if need_truth else None
     pipe = state.uncertainty
@@ -766,6 +825,8 @@ class _Plan:
     orca: bool  # ORCA without groups: preferred velocities + the kernel called directly
     orca_fn: object
     orca_args: tuple | None  # (params, geometry, links, tree) of the raw kernel, or None
+    fused: bool  # steps 2-5 in one Numba call (ORCA without groups or API-driven humans, serial kernel)
+    cost_fused: bool  # cost + episode sums in one Numba call (the cost module's kernel is available)
     cap: float  # preferred-speed cap [m/s] (<= 0: none)
     rushing_speed: float
     sensor_range: float
@@ -798,10 +859,17 @@ def _plan(config: CrowdConfig) -> _Plan:
     if entry is not None and entry[0] is config:
         return entry[1]
     cap = config.human_pref_speed_cap
+    orca_args = _orca_kernel_args(config) if config.human_model == "orca" else None
+    orca = config.human_model == "orca" and not config.groups
     plan = _Plan(
         orca=config.human_model == "orca" and not config.groups,
         orca_fn=_orca_call(config) if config.human_model == "orca" else None,
-        orca_args=_orca_kernel_args(config) if config.human_model == "orca" else None,
+        orca_args=orca_args,
+        fused=orca and orca_args is not None and config.num_human_agents == 0,
+        cost_fused=_cost_intrusion is not None
+        and config.cost_factor >= 0
+        and config.dt > 0
+        and config.cost_comfort >= 0,
         cap=-1.0 if cap is None else float(cap),
         rushing_speed=float(config.rushing_speed),
         sensor_range=float(config.sensor_range),
@@ -870,10 +938,77 @@ def step(
         if actions.shape == (B, 2):
             actions[resetting] = 0.0
     else:
-        stepping = np.ones(B, bool)
+        stepping = _all_stepping(B)
     # 1. action
     action = clip_actions(actions, state.robot_v_pref)
+    reward, d_min = np.empty(B), np.empty(B)
+    event = np.empty(B, np.int8)
+    terminated, truncated = np.empty(B, bool), np.empty(B, bool)
+    goal_change, respawn_check = np.empty(B, bool), np.empty(B, bool)
     # 2. human velocities from the state at t
+    if plan.fused and not ORCA_PRANGE:  # 2.-5. in one Numba call
+        a = plan.orca_args
+        n_check = _step_orca_advance(
+            position, state.velocity, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed,
+            state.radius, state.max_speed, state.neighbor_dist, state.max_neighbors, state.compute,
+            state.perceived, state.group, a[0], a[1], a[2], a[3], action, state.step_count, state.potential,
+            state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance, plan.potential_factor,
+            plan.collision_penalty, plan.success_reward, plan.crowdnavpp, plan.discomfort, plan.period,
+            plan.groups, reward, event, terminated, truncated, d_min, goal_change, respawn_check,
+            plan.obstacle_edges, plan.obstacle_starts,
+        )  # fmt: skip
+    else:
+        n_check = _velocities_and_advance(
+            state, plan, action, stepping, human_actions, reward, event, terminated, truncated, d_min,
+            goal_change, respawn_check,
+        )  # fmt: skip
+    # 6. goal changes, then respawns (skipped for envs being reset)
+    respawned = np.zeros((B, N), bool)
+    if n_check:
+        for b in np.flatnonzero(respawn_check):
+            if goal_change[b]:
+                scenarios.change_goals(state, int(b), rngs[b])
+                # respawn only re-creates humans at their goal (no draws otherwise): skip the call if none is
+                if not (plan.groups or _any_arrived(position, state.goal, state.radius, b)):
+                    continue
+            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+        if state.uncertainty is not None and respawned.any():
+            state.uncertainty.respawn(respawned)
+    # auto-reset envs (their step above is discarded)
+    if any_reset:
+        for b in np.flatnonzero(resetting):
+            scenarios.reset_env(state, int(b), rngs[b])
+        _reset_counters(state, resetting)
+        if state.uncertainty is not None:
+            state.uncertainty.reset(urng, resetting)
+    # 7. sense, predict, DtACI, cost, probes
+    truth = _sense(state, urng, plan.need_truth, plan)
+    if plan.crowdnavpp:
+        reward = reward + _crowdnavpp_prediction_penalty(state)
+    if plan.cost_fused and not any_reset:  # common case: cost, episode sums and done in one Numba pass
+        cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
+        done = np.empty(B, bool)
+        _cost_finish(
+            position, state.radius, state.visible, state.predictions, state.conformal_radius,
+            state.prediction_valid, plan.cost_steps, plan.cost_comfort, plan.cost_scale, reward, terminated,
+            truncated, state.episode_return, state.episode_cost, cost, cost_current, cost_predicted, done,
+        )  # fmt: skip
+        state.done = done
+        res = StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
+                         respawned, np.zeros(B, bool))  # fmt: skip
+        if truth is not None and cfg.metrics:
+            _intrusion_probe(state, res, truth, stepping)
+        return res
+    depths = _cost_depths(state, plan)
+    return _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_min, respawned, truth,
+                        stepping, resetting if any_reset else None)  # fmt: skip
+
+
+def _velocities_and_advance(state, plan, action, stepping, human_actions, reward, event, terminated,
+                            truncated, d_min, goal_change, respawn_check) -> int:  # fmt: skip
+    """Steps 2–5 outside the fused path (social force, groups, API-driven humans, ``prange`` ORCA)."""
+    position = state.position
+    B = position.shape[0]
     if plan.orca and plan.orca_args is not None and not ORCA_PRANGE:
         new_velocity = np.empty_like(position)
         a = plan.orca_args
@@ -905,59 +1040,29 @@ def step(
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
     # 3.-5. integrate, tests, reward (one Numba pass; it also sets the robot's new velocity to the action)
-    reward, d_min = np.empty(B), np.empty(B)
-    event = np.empty(B, np.int8)
-    terminated, truncated = np.empty(B, bool), np.empty(B, bool)
-    goal_change, respawn_check = np.empty(B, bool), np.empty(B, bool)
-    n_check = _advance(
+    return _advance(
         position, state.velocity, new_velocity, action, state.goal, state.radius, state.step_count,
         state.potential, state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance,
         plan.potential_factor, plan.collision_penalty, plan.success_reward, plan.crowdnavpp,
         plan.discomfort, plan.period, plan.groups, reward, event, terminated, truncated, d_min, goal_change,
         respawn_check, plan.obstacle_edges, plan.obstacle_starts,
     )  # fmt: skip
-    # 6. goal changes, then respawns (skipped for envs being reset)
-    respawned = np.zeros((B, N), bool)
-    if n_check:
-        for b in np.flatnonzero(respawn_check):
-            if goal_change[b]:
-                scenarios.change_goals(state, int(b), rngs[b])
-                # respawn only re-creates humans at their goal (no draws otherwise): skip the call if none is
-                if not (plan.groups or _any_arrived(position, state.goal, state.radius, b)):
-                    continue
-            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
-        if state.uncertainty is not None and respawned.any():
-            state.uncertainty.respawn(respawned)
-    # auto-reset envs (their step above is discarded)
-    if any_reset:
-        for b in np.flatnonzero(resetting):
-            scenarios.reset_env(state, int(b), rngs[b])
-        _reset_counters(state, resetting)
-        if state.uncertainty is not None:
-            state.uncertainty.reset(urng, resetting)
-    # 7. sense, predict, DtACI, cost, probes
-    truth = _sense(state, urng, plan.need_truth)
-    depths = _cost_depths(state, plan)
-    if plan.crowdnavpp:
-        reward = reward + _crowdnavpp_prediction_penalty(state)
-    if depths is not None and not any_reset:  # common case: cost, episode sums and done in one Numba pass
+
+
+def _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_min, respawned, truth, stepping,
+                 resetting) -> StepResult:  # fmt: skip
+    """Step 7's cost and the result on steps with auto-resets (or without the fused cost kernel)."""
+    cfg = state.config
+    B = state.num_envs
+    any_reset = resetting is not None
+    if depths is not None and not any_reset:
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
         _finish(reward, depths[0], depths[1], plan.cost_scale, terminated, truncated, state.episode_return,
                 state.episode_cost, cost, cost_current, cost_predicted, done)  # fmt: skip
         state.done = done
-        res = StepResult(
-            reward=reward,
-            terminated=terminated,
-            truncated=truncated,
-            event=event,
-            cost=cost,
-            cost_current=cost_current,
-            cost_predicted=cost_predicted,
-            min_distance=d_min,
-            respawned=respawned,
-            was_reset=np.zeros(B, bool),
-        )
+        res = StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
+                         respawned, np.zeros(B, bool))  # fmt: skip
         if truth is not None and cfg.metrics:
             _intrusion_probe(state, res, truth, stepping)
         return res
