@@ -13,10 +13,12 @@ heads to its goal and episodes auto-reset):
 * ``core B=256 prange``: the same with the ``prange`` ORCA kernel (``sim.ORCA_PRANGE``), side by side with
   the serial default, interleaved run by run so both see the same load;
 * ``vector B=256``: ``CrowdNavVectorEnv``;
-* ``parts``: µs of CPU per call of each piece of one PettingZoo step (B = 1).
+* ``parts``: µs of CPU per call of each piece of one PettingZoo step (B = 1), and per env-step of the pieces
+  of a B = 256 core step (``--parts-only`` prints just these).
 
 Each figure is the median of ``--runs`` runs of ≥ ``--seconds`` each, after a warm-up.
-Usage: ``.venv/bin/python bench/crowd_hotpath.py [--runs 5] [--seconds 1] [--batches 1 64 256]``
+Usage: ``.venv/bin/python bench/crowd_hotpath.py [--runs 5] [--seconds 1] [--batches 1 64 256]
+[--parts-only]``
 """
 
 from __future__ import annotations
@@ -157,12 +159,72 @@ def parts(n: int = 3000) -> list[tuple[str, float]]:
     return out
 
 
+def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
+    """CPU µs per *env-step* of the pieces of one batched core step at B = ``batch`` (live mid-episode state):
+    the CPU budget behind the batched target (200k env-steps/s on 2 cores = 10 CPU-µs per env-step)."""
+    from crowdgrid.envs import sim
+    from crowdgrid.envs.config import CrowdConfig
+
+    cfg = CrowdConfig.preset("default")
+    state = sim.make_state(cfg, batch)
+    rngs = [np.random.default_rng(i) for i in range(batch)]
+    sim.reset(state, rngs)
+    done = np.zeros(batch, bool)
+    for _ in range(10):
+        res = sim.step(state, np.full((batch, 2), 0.3), rngs, reset_envs=done)
+        done = res.terminated | res.truncated
+    plan = sim._plan(cfg)
+    a = plan.orca_args
+    urng = np.random.default_rng(0)
+    pipe = state.uncertainty
+    out = np.empty_like(state.position)
+
+    def whole():
+        nonlocal done
+        r = sim.step(state, np.full((batch, 2), 0.3), rngs, reset_envs=done)
+        done = r.terminated | r.truncated
+
+    def orca():
+        s = state
+        sim._orca_velocities(
+            s.position, s.velocity, s.goal, s.v_pref, s.rushing, plan.cap, plan.rushing_speed, s.radius,
+            s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute, s.perceived, s.group, a[0], a[1], a[2],
+            a[3], out,
+        )  # fmt: skip
+
+    pieces = [
+        ("core step (whole, with auto-resets)", whole),
+        ("ORCA (prefs + serial kernel)", orca),
+        ("uncertainty observe (CV + DtACI)", lambda: pipe.observe(state.human_position, state.visible, urng)),
+    ]
+    rows = []
+    for name, fn in pieces:
+        fn()
+        c0 = time.process_time()
+        for _ in range(n):
+            fn()
+        rows.append((name, (time.process_time() - c0) / n / batch * 1e6))
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--seconds", type=float, default=1.0)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 256])
+    p.add_argument(
+        "--parts-only", action="store_true", help="only the per-part CPU costs (B = 1 and B = 256)"
+    )
     args = p.parse_args()
+    if args.parts_only:
+        print(f"load average {os.getloadavg()[0]:.1f}")
+        print("CPU µs per call (B = 1):")
+        for name, us in parts():
+            print(f"  {name:40s}{us:8.2f}")
+        print(f"CPU µs per env-step (B = {max(args.batches)}):")
+        for name, us in batched_parts(max(args.batches)):
+            print(f"  {name:40s}{us:8.2f}")
+        return
     import numba
 
     load0 = os.getloadavg()
@@ -195,7 +257,10 @@ def main() -> None:
           f"batched B={big} >= 200,000 -> {b_w / 200000:.2f}x wall, {b_c / 200000:.2f}x CPU")  # fmt: skip
     print("\nCPU µs per call (B = 1):")
     for name, us in parts():
-        print(f"  {name:36s}{us:8.2f}")
+        print(f"  {name:40s}{us:8.2f}")
+    print(f"CPU µs per env-step (B = {big}):")
+    for name, us in batched_parts(big):
+        print(f"  {name:40s}{us:8.2f}")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ Measures (median of ``--runs`` warm runs, each ``--seconds`` long at least):
 * ``pettingzoo``: ``crowdgrid.envs.crowd_nav_v0.parallel_env()`` (default scenario: 1 robot + 20 ORCA humans,
   CV predictor, DtACI, cost; training mode), a single env, robot heading to its goal, reset on episode end;
 * ``pettingzoo+metrics``: the same with ``metrics=True`` (ground-truth rollouts for ITR; evaluation mode);
+* ``pettingzoo+obstacles``: the same with the 4 static obstacles of ``OBSTACLE_LAYOUTS["pillars"]``;
 * ``core B=...``: the batched core :mod:`crowdgrid.envs.sim` (``make_state`` / ``step`` with auto-reset) at
   B = 1, 64, 256 (env-steps = B × calls);
 * ``vector B=256``: the ``gymnasium.vector.VectorEnv`` shell over the core, if it exists;
@@ -227,6 +228,10 @@ def main(argv: list[str] | None = None) -> None:
 
     report("pettingzoo (single)", bench_pettingzoo(args.runs, args.seconds))
     report("pettingzoo+metrics", bench_pettingzoo(args.runs, args.seconds, metrics=True))
+    from crowdgrid.envs.scenarios import OBSTACLE_LAYOUTS
+
+    pillars = OBSTACLE_LAYOUTS["pillars"]
+    report("pettingzoo+obstacles", bench_pettingzoo(args.runs, args.seconds, obstacles=pillars))
     for b in args.batches:
         report(f"core B={b}", bench_core(b, args.runs, args.seconds))
     report(f"vector B={max(args.batches)}", bench_vector(max(args.batches), args.runs, args.seconds))

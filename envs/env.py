@@ -63,7 +63,9 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     uncapped, not yielding; our definition); ``"social_force"`` (CrowdNav social force A = 2, B = 1, KI = 1);
     ``"groups"`` (line-abreast groups of 2–4 with a shared goal; our definition); ``"square"`` (square
     crossing, W = 10 m); ``"dense"`` (round(64ρ) humans wandering in [−4, 4]², robot (−3, 0) → (3, 0),
-    humans see the robot; ``density=ρ`` ≤ 1 p/m²).
+    humans see the robot; ``density=ρ`` ≤ 1 p/m²). Optional static polygonal obstacles
+    (``obstacles=``, ORCA humans only): humans avoid them with RVO2 obstacle lines, spawns and goals keep
+    clear of them, and ``world_view().obstacles`` / the viewer show them; they are not in the observation.
 
     ## Agents
     ``possible_agents == ["robot_0"]``; with ``num_human_agents=k`` also ``human_0 … human_{k-1}`` (those
@@ -102,11 +104,12 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     None (continuous actions).
 
     ## Rewards
-    First matching row (GenSafeNav): collision −20; success (‖p_r − g‖ < r_r) +10; danger (min edge distance
-    < 0.25 m) 0 and the potential Φ is not updated; otherwise 2(Φ − d), Φ ← d (d goal distance, Φ = d₀ at
-    reset). ``reward="crowdnavpp"``: danger pays (d_min − 0.25)·10·dt and every step adds CrowdNav++'s
-    predicted-collision term. Human agents: 2 × progress towards their own goal (0 on a step where the goal
-    changed), −20 when they overlap the robot or a human.
+    First matching row (GenSafeNav): collision −20 (with a human, or with a static obstacle: the robot's
+    centre inside a polygon or within r_r of an edge); success (‖p_r − g‖ < r_r) +10; danger (min edge
+    distance to a human < 0.25 m) 0 and the potential Φ is not updated; otherwise 2(Φ − d), Φ ← d (d goal
+    distance, Φ = d₀ at reset). ``reward="crowdnavpp"``: danger pays (d_min − 0.25)·10·dt and every step
+    adds CrowdNav++'s predicted-collision term. Human agents: 2 × progress towards their own goal (0 on a
+    step where the goal changed), −20 when they overlap the robot or a human.
 
     ## Costs
     ``infos["robot_0"]["cost"]`` = 10·dt·d_t, d_t the deepest intrusion into the circles of radius
@@ -129,7 +132,8 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     ``"rgb_array"`` (uint8 H×W×3) or ``"human"`` (a window opened on the first ``render()``).
 
     ## Version history
-    * v0: initial release.
+    * v0: initial release. Later additions that leave every v0 episode unchanged: the ``obstacles`` option
+      (off by default).
     """
 
     metadata = {
