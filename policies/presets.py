@@ -291,6 +291,22 @@ register_preset(
 )
 register_preset(
     Preset(
+        name="grid-v3",
+        description="'grid-v2' on the robot-centred view (env option egocentric=7): position-free features",
+        # r = 7 covers the whole 8 x 8 interior from any robot cell; evaluate with --set egocentric=7
+        env_config={"egocentric": 7},
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=512,
+        num_epochs=4,
+        lr=[[0, 5e-4], [1_000_000, 5e-5]],
+        entropy_coeff=[[0, 0.01], [600_000, 0.0]],
+        checkpoint_every=25,
+    )
+)
+register_preset(
+    Preset(
         name="grid-cnn",
         description="Same as 'grid' with a small CNN encoder over the one-hot grid",
         model_config={"encoder": "cnn", "conv_filters": (32, 32), "hidden": (256,), "activation": "relu"},
