@@ -157,6 +157,10 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         self._obs_space = flat_space(cfg) if cfg.obs_mode == "flat" else dict_space(cfg)
         self._flat_obs = cfg.obs_mode == "flat"
         self._obs_layout = _layout(cfg.max_observed_humans, cfg.obs_steps)  # (key, start, stop, shape)
+        # (key, slice, shape or None): 1-D leaves need no reshape of their slice
+        self._obs_slices = tuple(
+            (key, slice(a, b), None if len(shape) == 1 else shape) for key, a, b, shape in self._obs_layout
+        )
         self._act_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
@@ -228,10 +232,13 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             if missing:
                 raise ValueError(f"actions missing for agents {missing}")
             human_actions = np.stack([_as_action(actions[a], a) for a in self.human_agents])[None]
-        action = _as_action(actions[ROBOT], ROBOT)
+        # validated (shape (2,), finite, "robot_0" named in errors) and norm-rescaled by sim.clip_actions
+        action = np.asarray(actions[ROBOT], dtype=np.float64)
+        if action.shape != (2,):
+            raise ValueError(f"action of {ROBOT} must have shape (2,), got {action.shape}")
         res = sim.step(
             self._state,
-            action.reshape(1, 2),
+            action,
             [self.np_random],
             human_actions=human_actions,
             uncertainty_rng=self._uncertainty_rng,
@@ -307,7 +314,9 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         if self._flat_obs:
             return flat
         # views of a fresh array: nothing aliases later steps
-        return {key: flat[a:b].reshape(shape) for key, a, b, shape in self._obs_layout}
+        return {
+            key: flat[sl] if shape is None else flat[sl].reshape(shape) for key, sl, shape in self._obs_slices
+        }
 
     def _human_flat(self, i: int) -> np.ndarray:
         """Observation of human ``i`` in the robot's layout: ego = human i, others = other humans + robot."""

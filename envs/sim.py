@@ -605,8 +605,11 @@ def _sense(
     pipe = state.uncertainty
     K = plan.obs_steps
     if pipe is not None:
-        t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
-        pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
+        if plan.cv_fast:
+            pipe._observe_cv(np.ascontiguousarray(state.position[:, :-1]), state.visible, uncertainty_rng)
+        else:
+            t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
+            pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
         if K:  # references, not copies (deepcopy keeps the aliasing with the pipeline's own state)
             state.predictions = pipe.predictions
             state.conformal_radius = pipe.radius
@@ -827,6 +830,7 @@ class _Plan:
     orca_args: tuple | None  # (params, geometry, links, tree) of the raw kernel, or None
     fused: bool  # steps 2-5 in one Numba call (ORCA without groups or API-driven humans, serial kernel)
     cost_fused: bool  # cost + episode sums in one Numba call (the cost module's kernel is available)
+    cv_fast: bool  # the uncertainty pipeline's unchecked CV path (predictor "cv", K >= 1)
     cap: float  # preferred-speed cap [m/s] (<= 0: none)
     rushing_speed: float
     sensor_range: float
@@ -865,6 +869,7 @@ def _plan(config: CrowdConfig) -> _Plan:
         orca=config.human_model == "orca" and not config.groups,
         orca_fn=_orca_call(config) if config.human_model == "orca" else None,
         orca_args=orca_args,
+        cv_fast=config.predictor == "cv" and config.obs_steps > 0,
         fused=orca and orca_args is not None and config.num_human_agents == 0,
         cost_fused=_cost_intrusion is not None
         and config.cost_factor >= 0

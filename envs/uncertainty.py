@@ -398,6 +398,21 @@ class UncertaintyPipeline:
         if mask.any():
             self._clear_fast(mask, self._no_index, False)
 
+    def _observe_cv(self, positions: np.ndarray, visible: np.ndarray, rng: np.random.Generator) -> None:
+        """:meth:`observe` for the CV predictor (K ≥ 1) without argument checks or copies, for callers whose
+        arrays are well-typed by construction (the crowd env's (B, N, 2) float64 position view and (B, N)
+        bool visibility). Same results."""
+        s = self.state
+        uniforms = (
+            rng.random((self.num_envs, self.num_humans, self.horizon)) if self._sampled else self._zeros
+        )
+        _observe_cv_fused(
+            positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
+            self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, self._has_uncertainty, uniforms,
+            s.history, s.history_mask, s.scores, s.score_valid, s.covered,
+            self.dt, s.predictions, s.prediction_valid, self._mode_mean, _CLIP[0], _CLIP[1], s.radius,
+        )  # fmt: skip
+
     def observe(
         self,
         positions: np.ndarray,
