@@ -13,6 +13,16 @@ robot policies do (``crowd.md`` §6.5):
 * :class:`SocialForceRobot` — the CrowdNav social force (model ``"sf"``, A = 2, B = 1, KI = 1;
   :mod:`crowdgrid.agents.social_force`) with the robot as the only computed agent.
 
+Reference options (issue 3; measured effects in the README's crowd *Baselines* section and
+``examples/crowd_baseline_hypotheses.py``): ``perception`` (:data:`PERCEPTIONS`: the visible humans by
+default, CrowdNav++'s ``last_human_states`` memory — what the reference robots are handed in
+``CrowdSimVarNum.step``: ``self.robot.act(self.last_human_states)`` — or everyone), and for ORCA
+``max_neighbors=None`` (all), ``human_velocities`` and ``frozen_radii`` (CrowdNav's ``ORCA.predict`` keeps
+one RVO2 simulator while the agent count is unchanged). :data:`REFERENCE_OPTIONS` collects the ones that
+reproduce the reference robots. Seed paper: Yao et al., "Towards Generalizable Safety in Crowd Navigation
+via Conformal Uncertainty Handling", CoRL 2025 (Tables I–II, rows ORCA and SF); reference code: Liu et al.,
+CrowdNav++ (ICRA 2023), built on Chen et al., CrowdNav (ICRA 2019).
+
 Later baselines (IGP, DWA-like, LB-SGD, MPC) implement the same protocol and register a name with
 :func:`register_planner`, so :func:`make_planner` (and the evaluation helper) can build them by name.
 """
@@ -49,7 +59,7 @@ PERCEPTIONS = ("visible", "memory", "all")
   human unseen since the episode began at the placeholder (15, 15) m with v = 0 and r = 0.3 m; a human
   seen before but not now at its last seen state, extrapolated at its last seen velocity
   (``p ← p + v·dt`` every step). The reference robot's ORCA / SF policies get this array
-  (``robot.act(last_human_states)``);
+  (``robot.act(last_human_states)``; from our reading of the CrowdNav++ code, not verified offline);
 * ``"all"`` — every human with its true state (no sensor range).
 """
 REFERENCE_OPTIONS: dict[str, dict[str, object]] = {
@@ -164,10 +174,11 @@ class ORCARobot:
         human_velocities: use the humans' velocities (True, as CrowdNav's policy does) or treat them as
             standing still (False).
         frozen_radii: reuse the radii of the first call while the number of perceived humans stays the same,
-            across episodes too (``reset`` keeps them). CrowdNav / CrowdNav++'s ``ORCA.predict`` builds its
-            RVO2 simulator only when ``getNumAgents()`` changes and afterwards sets positions and
-            velocities only; with ``perception="memory"`` (always N slots) the radii of the first step of
-            the first episode are used for the whole evaluation (placeholders: 0.3 m).
+            across episodes too (``reset`` keeps them). Hypothesis from our reading of CrowdNav /
+            CrowdNav++'s ``ORCA.predict`` (not verified offline): it rebuilds its RVO2 simulator only when
+            ``getNumAgents()`` changes and afterwards sets positions and velocities only; with
+            ``perception="memory"`` (always N slots) the radii of the first step of the first episode are
+            then used for the whole evaluation (placeholders: 0.3 m). Results depend on that first step.
     """
 
     def __init__(
