@@ -204,6 +204,26 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
         for _ in range(n):
             fn()
         rows.append((name, (time.process_time() - c0) / n / batch * 1e6))
+    # per call (not per env-step): the per-env pieces that used to cost Python + Generator boxing
+    from crowdgrid.envs import scenarios
+
+    ten = np.zeros(batch, bool)
+    ten[:10] = True
+    mask = np.zeros((batch, cfg.num_humans), bool)
+    mask[:12, 3] = True
+    r = np.random.default_rng(0)
+    calls = [
+        ("[per call] scenarios.reset_env (1 env)", lambda: scenarios.reset_env(state, 1, r)),
+        ("[per call] scenarios.change_goals (1 env)", lambda: scenarios.change_goals(state, 1, r)),
+        (f"[per call] uncertainty reset (10 of {batch})", lambda: pipe.reset(r, ten)),
+        (f"[per call] uncertainty respawn (12 of {batch})", lambda: pipe.respawn(mask)),
+    ]
+    for name, fn in calls:
+        fn()
+        c0 = time.process_time()
+        for _ in range(n * 10):
+            fn()
+        rows.append((name, (time.process_time() - c0) / (n * 10) * 1e6))
     return rows
 
 
@@ -221,7 +241,7 @@ def main() -> None:
         print("CPU µs per call (B = 1):")
         for name, us in parts():
             print(f"  {name:40s}{us:8.2f}")
-        print(f"CPU µs per env-step (B = {max(args.batches)}):")
+        print(f"CPU µs per env-step (B = {max(args.batches)}; [per call] rows per call):")
         for name, us in batched_parts(max(args.batches)):
             print(f"  {name:40s}{us:8.2f}")
         return
