@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from crowd_helpers import needs_orca
+from crowd_helpers import goal_seeking, make_core, needs_orca
 
 from crowdgrid.envs import crowd_nav_v0, sim
 from crowdgrid.envs.config import CrowdConfig
@@ -196,3 +196,27 @@ def test_same_seed_same_episode_with_obstacles():
         return np.stack(trace)
 
     np.testing.assert_array_equal(run(), run())
+
+
+@needs_orca
+def test_batched_core_matches_single_envs_with_obstacles():
+    """B = 3 batch vs 3 single envs seeded alike, with obstacles and auto-resets: identical step for step
+    (``aci_mode="mean"`` keeps the shared sampling generator out of the comparison)."""
+    B = 3
+    fields = dict(aci_mode="mean", max_steps=50, obstacles=OBSTACLE_LAYOUTS["pillars"])
+    batch, rngs_b, urng_b, _ = make_core(B, seed=30, **fields)
+    singles = [make_core(1, seed=30 + i, **fields) for i in range(B)]
+    act_rng = np.random.default_rng(2)
+    done = np.zeros(B, bool)
+    events = set()
+    for _ in range(150):
+        a = act_rng.uniform(-1, 1, (B, 2)) + 0.6 * goal_seeking(batch)
+        rb = sim.step(batch, a, rngs_b, reset_envs=done, uncertainty_rng=urng_b)
+        for i, (st, rngs, urng, _) in enumerate(singles):
+            rs = sim.step(st, a[i : i + 1], rngs, reset_envs=done[i : i + 1], uncertainty_rng=urng)
+            np.testing.assert_array_equal(st.position[0], batch.position[i])
+            for f in ("reward", "terminated", "truncated", "event", "cost"):
+                assert getattr(rs, f)[0] == getattr(rb, f)[i], f
+        events.update(sim.EVENTS[e] for e in rb.event)
+        done = rb.terminated | rb.truncated
+    assert "collision" in events  # episodes did end (and auto-reset) along the way
