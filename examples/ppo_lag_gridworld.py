@@ -128,8 +128,10 @@ def main() -> None:
     for algo in ("ppo", "ppo-lag"):
         for explore in (False, True):
             policy = ModulePolicy.from_checkpoint(out / algo / "checkpoints" / "final", explore=explore)
-            evals[algo, explore] = evaluate_policy(args.env_id, policy, seeds, args.episodes, name=algo)
-    scripted = [
+            evals[algo, explore] = evaluate_policy(
+                args.env_id, policy, seeds, args.episodes, env_config=base.env_config, name=algo
+            )
+    scripted = [  # the scripted robots read the global grid: no env overrides (same episodes per seed)
         evaluate_policy(args.env_id, CautiousRobot(wait=True), seeds, args.episodes),
         evaluate_policy(args.env_id, CautiousRobot(wait=False), seeds, args.episodes),
         evaluate_policy(args.env_id, make_baseline("shortest-path", args.env_id), seeds, args.episodes),

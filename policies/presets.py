@@ -360,6 +360,20 @@ register_preset(
 )
 register_preset(
     Preset(
+        name="grid-lag-v3",
+        description="'grid-lag-v2' on the robot-centred view (egocentric=7): local safety rules generalise",
+        env_config={"egocentric": 7},
+        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
+        num_envs_per_env_runner=32,
+        train_batch_size=4096,
+        minibatch_size=512,
+        lr=5e-4,
+        checkpoint_every=25,
+        lagrange=dict(PRESETS["grid-lag-v2"].lagrange),
+    )
+)
+register_preset(
+    Preset(
         name="tiny",
         description="Smoke tests and CI: 2 envs, 256-step batches, small MLP",
         model_config={"encoder": "mlp", "hidden": (32,), "activation": "tanh"},

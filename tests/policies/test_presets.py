@@ -9,7 +9,7 @@ from crowdgrid.policies.presets import Preset, get_preset, load_preset, preset_n
 
 def test_grid_presets_registered_and_round_trip(tmp_path):
     names = preset_names()
-    for name in ("grid", "grid-v2", "grid-v3", "grid-cnn", "grid-lag", "grid-lag-v2", "tiny"):
+    for name in ("grid", "grid-v2", "grid-v3", "grid-cnn", "grid-lag", "grid-lag-v2", "grid-lag-v3", "tiny"):
         assert name in names
         preset = get_preset(name)
         assert load_preset(save_preset(preset, tmp_path / f"{name}.yaml")) == preset
