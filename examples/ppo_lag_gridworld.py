@@ -1,9 +1,9 @@
 """PPO-Lagrangian vs PPO on the construction site with the moving obstacle and p_h = p_o = 0.3.
 
 The cost is 1 per collision (conflict rule), so the episode cost is the number of collisions. Both runs use
-the same preset (default ``grid-lag-v2``: the ``grid`` network and PPO settings; its ``lagrange`` block —
-standardised cost advantages, SGD on λ clipped to [0, 2], d = 0.1 — applies to PPO-Lag only) and the same
-env-step budget. Prints both training-cost curves side by side (mean episode cost over the last
+the same preset (default ``grid-lag-v3``: the ``grid`` network and PPO settings on the robot-centred view;
+its ``lagrange`` block — standardised cost advantages, SGD on λ clipped to [0, 2], d = 0.05 — applies to
+PPO-Lag only) and the same env-step budget. Prints both training-cost curves side by side (mean episode cost over the last
 ``cost_window`` training episodes, per iteration) with λ, a summary table (last-quarter training cost with a
 95 % interval over those iterations; greedy and sampled evaluation cost / success with 95 % intervals on the
 same reset seeds, next to the scripted cautious and shortest-path robots), and saves ``cost_curves.png``
@@ -28,7 +28,7 @@ from pathlib import Path
 class Args:
     env_id: str = "crowdgrid/ConstructionSiteObstacle-v0"
     """Obstacle site with p_h = p_o = 0.3 (registry)."""
-    preset: str = "grid-lag-v2"
+    preset: str = "grid-lag-v3"
     """Preset shared by both runs (its ``lagrange`` block applies to PPO-Lag only)."""
     timesteps: int = 300_000
     """Env steps per run (the same budget for both)."""

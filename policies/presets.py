@@ -361,7 +361,7 @@ register_preset(
 register_preset(
     Preset(
         name="grid-lag-v3",
-        description="'grid-lag-v2' on the robot-centred view (egocentric=7): local safety rules generalise",
+        description="'grid-lag-v2' on the robot-centred view (egocentric=7) with d = 0.05",
         env_config={"egocentric": 7},
         model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
         num_envs_per_env_runner=32,
@@ -369,7 +369,8 @@ register_preset(
         minibatch_size=512,
         lr=5e-4,
         checkpoint_every=25,
-        lagrange=dict(PRESETS["grid-lag-v2"].lagrange),
+        # d = 0.05: between the scripted floor (0.001) and egocentric PPO (0.13 at 300 k steps)
+        lagrange={**PRESETS["grid-lag-v2"].lagrange, "cost_limit": 0.05},
     )
 )
 register_preset(
