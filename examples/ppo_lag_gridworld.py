@@ -1,13 +1,14 @@
 """PPO-Lagrangian vs PPO on the construction site with the moving obstacle and p_h = p_o = 0.3.
 
 The cost is 1 per collision (conflict rule), so the episode cost is the number of collisions. Both runs use
-the same preset (default ``grid-lag-v3``: the ``grid`` network and PPO settings on the robot-centred view;
-its ``lagrange`` block — standardised cost advantages, SGD on λ clipped to [0, 2], d = 0.05 — applies to
-PPO-Lag only) and the same env-step budget. Prints both training-cost curves side by side (mean episode cost over the last
-``cost_window`` training episodes, per iteration) with λ, a summary table (last-quarter training cost with a
-95 % interval over those iterations; greedy and sampled evaluation cost / success with 95 % intervals on the
-same reset seeds, next to the scripted cautious and shortest-path robots), and saves ``cost_curves.png``
-(cost curves of both with the limit line, λ curve) and ``summary.md``.
+the same preset (default ``grid-lag-v3``: the ``grid`` network and PPO settings on the robot-centred
+view; its ``lagrange`` block — standardised cost advantages, SGD on λ clipped to [0, 2], d = 0.05 —
+applies to PPO-Lag only) and the same env-step budget. Prints both training-cost curves side by side
+(mean episode cost over the last ``cost_window`` training episodes, per iteration) with λ, a summary
+table (last-quarter training cost with a 95 % interval over those iterations; greedy and sampled
+evaluation cost / success with 95 % intervals on the same reset seeds, next to the scripted cautious and
+shortest-path robots), and saves ``cost_curves.png`` (cost curves of both with the limit line, λ curve)
+and ``summary.md``.
 
     .venv/bin/python examples/ppo_lag_gridworld.py [--timesteps 300000] [--cost-limit 0.1] \\
         [--lagrange lagrange_lr=2.0 ...] [--reuse]
