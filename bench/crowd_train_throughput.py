@@ -14,7 +14,11 @@ training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a
 
 Usage::
 
-    python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 2]
+    python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 1]
+
+Keep ``--threads 1`` (the presets' ``torch_threads``) on a shared machine: with 2 intra-op threads and another
+process on one of the 2 cores, the B = 64 iteration ran 20x slower (OpenMP threads spin at every parallel
+region while their partner is descheduled): 470 / 50 / 44 vs 5,731 / 1,031 / 879 steps/s sampling / learning / total.
 """
 
 from __future__ import annotations
@@ -92,7 +96,9 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, nargs="+", default=[8, 64])
     parser.add_argument("--iters", type=int, default=5)
     parser.add_argument("--epochs", type=int, default=None, help="override the preset's num_epochs")
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch intra-op threads (presets: torch_threads=1)"
+    )
     parser.add_argument(
         "--peer-sync", action="store_true", help="also run Gymnasium SyncVectorEnv (B=8 only)"
     )

@@ -188,13 +188,20 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             load_policy,
             render_episodes,
             results_table,
+            training_env_config,
             write_results,
         )
+
+        def config_for(policy_arg: str) -> dict:
+            trained = training_env_config(policy_arg)
+            if trained:
+                print(f"{policy_arg}: env config from its run {trained} (--set on top)")
+            return {**trained, **env_config}
 
         if args.command == "render":
             _, policy = load_policy(args.policy, args.env_id)
             path = render_episodes(
-                args.env_id, policy, args.output, args.seeds, env_config=env_config, fps=args.fps
+                args.env_id, policy, args.output, args.seeds, env_config=config_for(args.policy), fps=args.fps
             )
             print(f"wrote {path}")
             return 0
@@ -203,7 +210,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             name, policy = load_policy(p, args.env_id)
             results.append(
                 evaluate_policy(
-                    args.env_id, policy, args.seeds, args.episodes, env_config=env_config, name=name
+                    args.env_id, policy, args.seeds, args.episodes, env_config=config_for(p), name=name
                 )
             )
         print(results_table(results), end="")

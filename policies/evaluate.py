@@ -170,6 +170,33 @@ def make_baseline(name: str, env_id: str) -> Any:
     return make_planner(key)
 
 
+def training_env_config(checkpoint_or_baseline: str) -> dict[str, Any]:
+    """The env configuration a checkpoint was trained with, ``{}`` for baselines or when none is recorded.
+
+    A run directory of ``crowdgrid train`` holds ``preset.yaml`` next to ``checkpoints/``; the nearest one
+    above the checkpoint path (up to 4 levels) gives ``preset.env_config``. A ``pretrained:NAME`` policy uses
+    its ``info.json``. Evaluation starts from this configuration (e.g. ``egocentric=7`` for a policy trained
+    on the robot-centred view, whose observations have another shape) and applies ``--set`` on top.
+    """
+    if checkpoint_or_baseline.startswith("pretrained:"):
+        from crowdgrid.policies.pretrained import info
+
+        try:
+            return dict(info(checkpoint_or_baseline.split(":", 1)[1]).get("env_config") or {})
+        except (KeyError, ValueError, FileNotFoundError):
+            return {}
+    path = Path(checkpoint_or_baseline)
+    if not path.exists():
+        return {}
+    from crowdgrid.policies.presets import load_preset
+
+    for parent in [path, *path.resolve().parents][:5]:
+        candidate = parent / "preset.yaml"
+        if candidate.is_file():
+            return dict(load_preset(candidate).env_config or {})
+    return {}
+
+
 def load_policy(checkpoint_or_baseline: str, env_id: str, **kw: Any) -> tuple[str, Any]:
     """``(name, policy)`` for a checkpoint path or a baseline name; ``ValueError`` if it is neither."""
     family = get_spec(env_id).family

@@ -293,7 +293,7 @@ register_preset(
     Preset(
         name="grid-v3",
         description="'grid-v2' on the robot-centred view (env option egocentric=7): position-free features",
-        # r = 7 covers the whole 8 x 8 interior from any robot cell; evaluate with --set egocentric=7
+        # r = 7 covers the 8 x 8 interior from any robot cell; `crowdgrid evaluate` reads it from preset.yaml
         env_config={"egocentric": 7},
         model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
         num_envs_per_env_runner=32,

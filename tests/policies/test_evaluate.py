@@ -136,3 +136,18 @@ def test_cli_bad_arguments_exit_nonzero_with_one_line(args, needle):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("crowdgrid: error:") and needle in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+def test_training_env_config_comes_from_the_run_preset_and_pretrained_info(tmp_path):
+    from crowdgrid.policies.evaluate import training_env_config
+    from crowdgrid.policies.presets import get_preset, save_preset
+
+    preset = get_preset("grid-v3")
+    assert preset.env_config.get("egocentric") == 7
+    final = tmp_path / "run" / "checkpoints" / "final"
+    final.mkdir(parents=True)
+    save_preset(preset, tmp_path / "run" / "preset.yaml")
+    assert training_env_config(str(final)) == dict(preset.env_config)
+    assert training_env_config("shortest-path") == {}
+    assert training_env_config(str(tmp_path / "missing")) == {}
+    assert training_env_config("pretrained:ours-cv")["predictor"] == "cv"
