@@ -290,19 +290,11 @@ register_preset(
     )
 )
 register_preset(
-    Preset(
+    PRESETS["grid-v2"].replace(
         name="grid-v3",
         description="'grid-v2' on the robot-centred view (env option egocentric=7): position-free features",
         # r = 7 covers the 8 x 8 interior from any robot cell; `crowdgrid evaluate` reads it from preset.yaml
         env_config={"egocentric": 7},
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
-        num_envs_per_env_runner=32,
-        train_batch_size=4096,
-        minibatch_size=512,
-        num_epochs=4,
-        lr=[[0, 5e-4], [1_000_000, 5e-5]],
-        entropy_coeff=[[0, 0.01], [600_000, 0.0]],
-        checkpoint_every=25,
     )
 )
 register_preset(
@@ -359,16 +351,10 @@ register_preset(
     )
 )
 register_preset(
-    Preset(
+    PRESETS["grid-lag-v2"].replace(
         name="grid-lag-v3",
         description="'grid-lag-v2' on the robot-centred view (egocentric=7) with d = 0.05",
         env_config={"egocentric": 7},
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
-        num_envs_per_env_runner=32,
-        train_batch_size=4096,
-        minibatch_size=512,
-        lr=5e-4,
-        checkpoint_every=25,
         # d = 0.05: between the scripted floor (0.001) and egocentric PPO (0.13 at 300 k steps)
         lagrange={**PRESETS["grid-lag-v2"].lagrange, "cost_limit": 0.05},
     )
