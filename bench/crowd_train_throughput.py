@@ -18,7 +18,8 @@ Usage::
 
 Keep ``--threads 1`` (the presets' ``torch_threads``) on a shared machine: with 2 intra-op threads and another
 process on one of the 2 cores, the B = 64 iteration ran 20x slower (OpenMP threads spin at every parallel
-region while their partner is descheduled): 470 / 50 / 44 vs 5,731 / 1,031 / 879 steps/s sampling / learning / total.
+region while their partner is descheduled): 470 / 50 / 44 vs 5,731 / 1,031 / 879 steps/s sampling /
+learning / total.
 """
 
 from __future__ import annotations
