@@ -163,6 +163,9 @@ def _check_world(world: WorldView) -> None:
 class ORCARobot:
     """ORCA robot baseline (the paper's "ORCA" row).
 
+    Static obstacles of the env (``WorldView.obstacles``, ``CrowdConfig.obstacles``) enter as RVO2 obstacle
+    lines with horizon τ_o; the social-force robot ignores them.
+
     Args:
         safety_space: s [m] in r̂ = r + 0.01 + s (robot and humans).
         neighbor_dist: D [m].
@@ -254,6 +257,7 @@ class ORCARobot:
             dt=float(world.dt),
             safety_space=self.safety_space,
             collaboration=self.collaboration,
+            obstacles=[np.asarray(o, dtype=np.float64) for o in getattr(world, "obstacles", ())] or None,
         )
         return _clip(out[0, 0], v_pref)
 
