@@ -20,6 +20,9 @@ from pathlib import Path
 
 GRID = "crowdgrid/ConstructionSite-v0"
 CROWD = "crowdgrid/CrowdNav-v0"
+PRESET = "grid-v3"
+"""Masked PPO on the robot-centred view (``egocentric=7``): the preset that meets the grid targets with 1 M
+steps (README, *Training with RLlib*); the demo trains it for ``--seconds`` only."""
 
 
 def plot_learning_curve(metrics_csv: Path, path: Path) -> Path:
@@ -92,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         results_table,
         write_results,
     )
+    from crowdgrid.policies.presets import get_preset
     from crowdgrid.policies.train import train
 
     print(
@@ -101,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     res = train(
         GRID,
         "ppo",
-        "grid",
+        PRESET,
         stop_timesteps=args.timesteps,
         stop_seconds=args.seconds,
         seed=args.seed,
@@ -116,8 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"== evaluating on {args.episodes} episodes (seeds 10000..), greedy policy vs shortest-path robot")
     learned = ModulePolicy.from_checkpoint(res.checkpoint)
     seeds = (10_000,)
+    # the learned policy sees the preset's robot-centred view; the scripted robots read the full grid
+    view = dict(get_preset(PRESET).env_config)
     results = [
-        evaluate_policy(GRID, learned, seeds, args.episodes, name="masked PPO (learned)"),
+        evaluate_policy(GRID, learned, seeds, args.episodes, env_config=view, name=f"masked PPO ({PRESET})"),
         evaluate_policy(
             GRID, make_baseline("shortest-path", GRID), seeds, args.episodes, name="shortest-path"
         ),
@@ -125,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ]
     print(results_table(results), end="")
     write_results(results, out)
-    gif = render_episodes(GRID, learned, out / "episodes.gif", seeds=(10_000, 10_001, 10_002))
+    gif = render_episodes(
+        GRID, learned, out / "episodes.gif", seeds=(10_000, 10_001, 10_002), env_config=view
+    )
     png = plot_learning_curve(res.output / "metrics.csv", out / "learning_curve.png")
     print(f"wrote {gif}, {png}, {out / 'evaluation.md'}")
 
