@@ -35,8 +35,9 @@ import numpy as np
 ROBOT = "robot_0"
 
 
-def measure(block: Callable[[], int], runs: int, seconds: float) -> tuple[float, float]:
-    """Median (wall, CPU) env-steps/s over ``runs`` runs; ``block()`` returns the env-steps it did."""
+def measure_runs(block: Callable[[], int], runs: int, seconds: float) -> tuple[list[float], list[float]]:
+    """Env-steps/s of ``runs`` runs, wall and per CPU-second; a run calls ``block()`` (-> env-steps it did)
+    until ``seconds`` have passed."""
     wall, cpu = [], []
     for _ in range(runs):
         n, t0, c0 = 0, time.perf_counter(), time.process_time()
@@ -47,6 +48,12 @@ def measure(block: Callable[[], int], runs: int, seconds: float) -> tuple[float,
                 break
         wall.append(n / dt)
         cpu.append(n / max(time.process_time() - c0, 1e-9))
+    return wall, cpu
+
+
+def measure(block: Callable[[], int], runs: int, seconds: float) -> tuple[float, float]:
+    """Median (wall, CPU) env-steps/s over ``runs`` runs (:func:`measure_runs`)."""
+    wall, cpu = measure_runs(block, runs, seconds)
     return statistics.median(wall), statistics.median(cpu)
 
 

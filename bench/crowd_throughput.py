@@ -29,12 +29,12 @@ import argparse
 import os
 import platform
 import statistics
-import time
 from collections.abc import Callable
 
 import numpy as np
 
-ROBOT = "robot_0"
+# block builders shared with crowd_hotpath.py and crowd_ab.py (run as `python bench/...`: bench/ is on path)
+from crowd_hotpath import core_block, measure_runs, pettingzoo_block, vector_block
 
 
 def measure(step_block: Callable[[], int], runs: int, seconds: float) -> tuple[float, list[float], float]:
@@ -43,84 +43,25 @@ def measure(step_block: Callable[[], int], runs: int, seconds: float) -> tuple[f
     Returns ``(median wall rate, wall rates, median rate per CPU-second of this process)``. On a shared,
     oversubscribed machine the CPU-time rate is the steadier figure (it still sums all threads' CPU time).
     """
-    rates, cpu_rates = [], []
-    for _ in range(runs):
-        n, t0, c0 = 0, time.perf_counter(), time.process_time()
-        while True:
-            n += step_block()
-            dt = time.perf_counter() - t0
-            if dt >= seconds:
-                break
-        rates.append(n / dt)
-        cpu_rates.append(n / max(time.process_time() - c0, 1e-9))
+    rates, cpu_rates = measure_runs(step_block, runs, seconds)
     return statistics.median(rates), rates, statistics.median(cpu_rates)
 
 
-def _to_goal(obs: dict[str, np.ndarray]) -> np.ndarray:
-    node = obs["robot_node"].reshape(-1)
-    d = node[3:5] - node[0:2]
-    return (d / max(float(np.hypot(*d)), 1e-9)).astype(np.float32)
-
-
 def bench_pettingzoo(runs: int, seconds: float, **config) -> tuple[float, list[float], float]:
-    from crowdgrid.envs import crowd_nav_v0
-
-    env = crowd_nav_v0.parallel_env(**config)
-    obs, _ = env.reset(seed=0)
-    state = {"obs": obs}
-
-    def block(k: int = 200) -> int:
-        obs = state["obs"]
-        for _ in range(k):
-            obs, _, term, trunc, _ = env.step({ROBOT: _to_goal(obs[ROBOT])})
-            if term[ROBOT] or trunc[ROBOT]:
-                obs, _ = env.reset()
-        state["obs"] = obs
-        return k
-
-    block(400)  # warm-up: Numba compile / cache load
-    return measure(block, runs, seconds)
+    return measure(pettingzoo_block(**config), runs, seconds)  # warmed up: Numba compile / cache load
 
 
 def bench_core(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float]:
     from crowdgrid.envs import sim
-    from crowdgrid.envs.config import CrowdConfig
 
-    cfg = CrowdConfig.preset("default")
-    state = sim.make_state(cfg, batch)
-    rngs = [np.random.default_rng(i) for i in range(batch)]
-    sim.reset(state, rngs)
-    done = np.zeros(batch, bool)
-
-    def block(k: int = max(1, 2000 // batch)) -> int:
-        nonlocal done
-        for _ in range(k):
-            d = state.robot_goal - state.robot_position
-            actions = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-            res = sim.step(state, actions, rngs, reset_envs=done)
-            done = res.terminated | res.truncated
-        return k * batch
-
-    block()
-    return measure(block, runs, seconds)
+    return measure(core_block(batch, prange=sim.ORCA_PRANGE), runs, seconds)
 
 
 def bench_vector(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float] | None:
     try:
-        from crowdgrid.envs.vector import CrowdNavVectorEnv
+        block = vector_block(batch)
     except ImportError:
         return None
-    env = CrowdNavVectorEnv(batch)
-    env.reset(seed=0)
-    action = np.zeros((batch, 2), np.float32)
-    action[:, 0] = 1.0
-
-    def block(k: int = max(1, 2000 // batch)) -> int:
-        for _ in range(k):
-            env.step(action)
-        return k * batch
-
-    block()
     return measure(block, runs, seconds)
 
 
