@@ -325,15 +325,9 @@ register_preset(
     )
 )
 register_preset(
-    Preset(
+    PRESETS["grid-lag"].replace(
         name="grid-lag-v2",
         description="PPO-Lag on the obstacle site: standardised cost advantages, SGD λ in [0, 2], d = 0.1",
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
-        num_envs_per_env_runner=32,
-        train_batch_size=4096,
-        minibatch_size=512,
-        lr=5e-4,
-        checkpoint_every=25,
         lagrange={
             # d between the scripted floor (cautious robot: 0.00 collisions / episode) and PPO (~0.2)
             "cost_limit": 0.1,
