@@ -257,7 +257,7 @@ class ORCARobot:
             dt=float(world.dt),
             safety_space=self.safety_space,
             collaboration=self.collaboration,
-            obstacles=[np.asarray(o, dtype=np.float64) for o in getattr(world, "obstacles", ())] or None,
+            obstacles=getattr(world, "obstacles", ()) or None,  # orca_step converts and caches the polygons
         )
         return _clip(out[0, 0], v_pref)
 
