@@ -27,13 +27,15 @@ Default sizes (``CROWD_MODULE_DEFAULTS``): ``human_hiddens=(64,)``, ``embed_dim=
 reward critic 176,003, separate cost critic 11,521; without radii 187,044); see :func:`count_parameters`.
 They are smaller than the seed's (GRU 128 with 256-wide edge embeddings), for CPU training throughput.
 
-Observations arrive as a dict of float32 tensors with a leading ``[B, T]`` (RLlib adds the time axis for
-stateful modules, also at inference). The module is stateful per the RLlib guide §6: ``get_initial_state()``
-returns ``{"h": zeros(gru_hidden)}``, ``_forward`` reads ``Columns.STATE_IN`` and writes
-``Columns.STATE_OUT``; ``model_config["max_seq_len"]`` sets the training chunk length; keep it ≥ the
-rollout fragment + 1 (default 31 for the seed's 30-step rollouts: RLlib appends a bootstrap row to every
-chunk, and a 31-row chunk with ``max_seq_len=30`` would be split into two padded sequences, doubling the
-learner's work).
+Observations arrive as a dict of float32 tensors with a leading ``[B, T]`` in training, and ``[B, T]`` or
+just ``[B]`` at inference (outputs follow: ``build_config`` skips RLlib's per-item time-rank connectors on
+the env runner for this module, see ``INFERENCE_WITHOUT_TIME_RANK``). Training minibatches are RLlib's
+zero-padded sequences; the encoders run on the real rows only (``_encode``). The module is stateful per the
+RLlib guide §6: ``get_initial_state()`` returns ``{"h": zeros(gru_hidden)}``, ``_forward`` reads
+``Columns.STATE_IN`` and writes ``Columns.STATE_OUT``; ``model_config["max_seq_len"]`` sets the training
+chunk length; keep it ≥ the rollout fragment + 1 (default 31 for the seed's 30-step rollouts: RLlib appends
+a bootstrap row to every chunk, and a 31-row chunk with ``max_seq_len=30`` would be split into two padded
+sequences, doubling the learner's work).
 """
 
 from __future__ import annotations
@@ -218,6 +220,11 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
     for ``crowdgrid.policies.ppo_lag``.
     """
 
+    INFERENCE_WITHOUT_TIME_RANK = True
+    """Observations may come without the time axis ([B, ...]: one step per sub-env); outputs then have none
+    either. ``crowdgrid.policies.train.build_config`` uses this to drop RLlib's per-item time-rank
+    connectors from the env runner (the batch enters the module as ``[B, ...]``)."""
+
     def setup(self) -> None:
         cfg = {**CROWD_MODULE_DEFAULTS, **(self.model_config or {})}
         # RLlib may merge its DefaultModelConfig keys in; anything else is a typo of ours.
@@ -320,21 +327,35 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
         return rows, mask
 
     def _encode(self, encoder: _RobotHumanEncoder, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """Flatten the leading axes, run the encoder, restore them: (..., out_dim)."""
+        """Flatten the leading axes, run the encoder on the real rows, restore them: (..., out_dim).
+
+        RLlib zero-pads every training sequence to ``max_seq_len`` after its last real time step (an episode
+        boundary inside a 30-step fragment gives two padded chunks: about half of the rows of a training
+        minibatch were padding). Padded rows are recognised by their all-zero robot node (a real one has
+        radius > 0) and skipped: the encoder runs on the real rows only and padded rows get the zero
+        vector. The GRU runs forward in time, so the outputs at real steps are unchanged.
+        """
         rows, mask = self._rows(obs)
         lead = rows.shape[:-2]
         robot = _robot_features(obs).reshape(-1, _ROBOT_FEATURES)
-        out = encoder(robot, rows.reshape(-1, *rows.shape[-2:]), mask.reshape(-1, mask.shape[-1]))
+        rows = rows.reshape(-1, *rows.shape[-2:])
+        mask = mask.reshape(-1, mask.shape[-1])
+        real = (obs["robot_node"] != 0).reshape(robot.shape[0], -1).any(dim=-1)
+        if bool(real.all()):
+            out = encoder(robot, rows, mask)
+        else:
+            idx = real.nonzero().squeeze(1)
+            part = encoder(robot[idx], rows[idx], mask[idx])
+            out = part.new_zeros((robot.shape[0], part.shape[-1])).index_copy(0, idx, part)
         return out.reshape(*lead, out.shape[-1])
 
     def _trunk(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         obs = self._obs(batch)
         x = self._encode(self.encoder, obs)  # (B, T, F)
-        if x.dim() == 2:  # no time axis (direct use outside RLlib's connectors)
-            x = x.unsqueeze(1)
+        no_time = x.dim() == 2  # inference without a time axis (see INFERENCE_WITHOUT_TIME_RANK)
         h0 = batch[Columns.STATE_IN]["h"].unsqueeze(0)
-        y, h = self.gru(x, h0)
-        return y, {"h": h.squeeze(0)}
+        y, h = self.gru(x.unsqueeze(1) if no_time else x, h0)
+        return (y.squeeze(1) if no_time else y), {"h": h.squeeze(0)}
 
     def _dist_inputs(self, emb: torch.Tensor) -> torch.Tensor:
         mean = self.actor(emb)
@@ -368,15 +389,12 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
         return [*self.cost_encoder.parameters(), *self.cost_head.parameters()]
 
     def compute_cost_values(self, batch: dict[str, Any], embeddings: Any = None) -> torch.Tensor:
-        """Cost-critic values V_c, shaped like ``compute_values`` ([B, T])."""
+        """Cost-critic values V_c, shaped like ``compute_values`` ([B, T], or [B] without a time axis)."""
         if self._cfg["cost_critic"] == "shared":
             if embeddings is None:
                 embeddings, _ = self._trunk(batch)
             return self.cost_head(embeddings).squeeze(-1)
-        x = self._encode(self.cost_encoder, self._obs(batch))
-        if x.dim() == 2:
-            x = x.unsqueeze(1)
-        return self.cost_head(x).squeeze(-1)
+        return self.cost_head(self._encode(self.cost_encoder, self._obs(batch))).squeeze(-1)
 
 
 def count_parameters(module: nn.Module) -> dict[str, int]:

@@ -68,6 +68,7 @@ from ray.rllib.utils.numpy import convert_to_numpy
 from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad_n_episodes, unpad_data_if_necessary
 
+from crowdgrid.policies.fast_learner import FusedGradientsMixin, adam
 from crowdgrid.policies.lagrange import LAGRANGE_DEFAULTS, LagrangeMultiplier, lagrange_settings
 
 __all__ = [
@@ -199,7 +200,7 @@ class CostGAE(ConnectorV2):
         return batch
 
 
-class PPOLagLearner(PPOTorchLearner):
+class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
     """PPO torch learner with a cost critic, cost GAE and the Lagrange multiplier (see module docstring)."""
 
     def build(self) -> None:
@@ -230,7 +231,7 @@ class PPOLagLearner(PPOTorchLearner):
         main = [p for p in params if id(p) not in cost_ids]
         cost = [p for p in params if id(p) in cost_ids]
         self.register_optimizer(
-            module_id=module_id, optimizer=torch.optim.Adam(main), params=main, lr_or_lr_schedule=config.lr
+            module_id=module_id, optimizer=adam(main), params=main, lr_or_lr_schedule=config.lr
         )
         cost_lr = self.lagrange_settings["cost_lr"]
         if cost_lr is None:
@@ -240,7 +241,7 @@ class PPOLagLearner(PPOTorchLearner):
         self.register_optimizer(
             module_id=module_id,
             optimizer_name="cost_critic",
-            optimizer=torch.optim.Adam(cost),
+            optimizer=adam(cost),
             params=cost,
             lr_or_lr_schedule=float(cost_lr),
         )

@@ -110,12 +110,15 @@ def build_config(
     if algo == "ppo-lag":
         config = ppo_lag_config(**preset.lagrange)
     else:  # the settings only size the callback's episode window for PPO (same curves as PPO-Lag)
+        from crowdgrid.policies.fast_learner import FastPPOTorchLearner
         from crowdgrid.policies.lagrange import lagrange_settings
 
         config = (
             PPOConfig()
             .callbacks(EpisodeCostCallback)
-            .learners(learner_config_dict=lagrange_settings(preset.lagrange))
+            .learners(
+                learner_class=FastPPOTorchLearner, learner_config_dict=lagrange_settings(preset.lagrange)
+            )
         )
     module_class = _resolve_class(preset.module)
     robot_spec = RLModuleSpec(module_class=module_class, model_config=dict(preset.model_config))
@@ -145,6 +148,18 @@ def build_config(
         .debugging(seed=seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
+    if not multi_agent and getattr(module_class, "INFERENCE_WITHOUT_TIME_RANK", False):
+        # RLlib's env-to-module pipeline minus AddTimeDimToBatchAndZeroPad, which expands every leaf of
+        # every sub-env's observation one by one (and RemoveSingleTsTimeRankFromBatch squeezes them back):
+        # the module takes [B, ...] at inference instead.
+        config = config.env_runners(
+            add_default_connectors_to_env_to_module_pipeline=False,
+            env_to_module_connector=env_to_module_without_time_rank,
+        )
+    if get_spec(env_id).family == "crowd":
+        # The crowd action space is Box(-inf, inf): RLlib's unsquash/clip are the identity on it, done per
+        # sub-env and action; the env norm-clips over-long actions itself.
+        config = config.environment(normalize_actions=False, clip_actions=False)
     if multi_agent:
         from crowdgrid.policies.modules import RandomMaskedModule
         from crowdgrid.policies.registration import make_env
@@ -173,6 +188,23 @@ def build_config(
             evaluation_config=AlgorithmConfig.overrides(explore=False),
         )
     return config
+
+
+def env_to_module_without_time_rank(env: Any = None, spaces: Any = None, device: Any = None) -> list[Any]:
+    """RLlib's default single-agent env-to-module connectors without the time-rank one (see build_config)."""
+    from ray.rllib.connectors.env_to_module import (
+        AddObservationsFromEpisodesToBatch,
+        AddStatesFromEpisodesToBatch,
+        BatchIndividualItems,
+        NumpyToTensor,
+    )
+
+    return [
+        AddObservationsFromEpisodesToBatch(),
+        AddStatesFromEpisodesToBatch(),
+        BatchIndividualItems(multi_agent=False),
+        NumpyToTensor(device=device),
+    ]
 
 
 def _policy_mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:

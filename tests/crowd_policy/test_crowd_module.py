@@ -229,3 +229,60 @@ def test_fused_attention_matches_the_explicit_form_and_its_gradients(lq):
     for a, b in zip(grads, ref_grads):
         assert torch.isfinite(a).all()
         assert torch.allclose(a, b, atol=1e-4), (a - b).abs().max()
+
+
+def test_zero_padded_training_steps_are_skipped_and_leave_real_steps_unchanged():
+    """RLlib zero-pads training sequences after their last real step: the encoders must skip those rows
+    (fewer rows through them) while outputs and gradients at real steps equal the unpadded sequences'."""
+    m = _module()
+    rng = np.random.default_rng(5)
+    T, lens = 8, [8, 3, 5]
+    obs = _obs(rng, [4, 20, 0], T=T)
+    padded = {k: v.copy() for k, v in obs.items()}
+    for b, n in enumerate(lens):
+        for v in padded.values():
+            v[b, n:] = 0.0
+    seen: list[int] = []
+    hook = m.encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0].shape[0]))
+    o = {k: torch.as_tensor(v) for k, v in padded.items()}
+    out = m.forward_train({Columns.OBS: o, Columns.STATE_IN: {"h": torch.zeros(3, m.gru_hidden)}})
+    hook.remove()
+    assert seen == [sum(lens)]  # only the real rows went through the encoder
+    cost = m.compute_cost_values({Columns.OBS: o})
+    loss = sum(out[Columns.ACTION_DIST_INPUTS][b, :n].sum() + cost[b, :n].sum() for b, n in enumerate(lens))
+    grads = torch.autograd.grad(loss, list(m.parameters()), allow_unused=True)
+    ref_loss = 0.0
+    for b, n in enumerate(lens):
+        ob = {k: torch.as_tensor(v[b : b + 1, :n]) for k, v in obs.items()}
+        ref = m.forward_train({Columns.OBS: ob, Columns.STATE_IN: {"h": torch.zeros(1, m.gru_hidden)}})
+        torch.testing.assert_close(out[Columns.ACTION_DIST_INPUTS][b, :n], ref[Columns.ACTION_DIST_INPUTS][0])
+        ref_cost = m.compute_cost_values({Columns.OBS: ob})
+        torch.testing.assert_close(cost[b, :n], ref_cost[0])
+        ref_loss = ref_loss + ref[Columns.ACTION_DIST_INPUTS].sum() + ref_cost.sum()
+    ref_grads = torch.autograd.grad(ref_loss, list(m.parameters()), allow_unused=True)
+    for g, r in zip(grads, ref_grads, strict=True):
+        if r is None:
+            assert g is None or not g.any()
+        else:
+            torch.testing.assert_close(g, r, atol=1e-5, rtol=1e-4)
+
+
+def test_inference_without_a_time_axis_matches_the_single_step_batch():
+    m = _module()
+    obs = _obs(np.random.default_rng(6), [0, 1, 20], T=1)
+    h = torch.randn(3, m.gru_hidden)
+    with torch.no_grad():
+        with_t = m.forward_inference(
+            {Columns.OBS: {k: torch.as_tensor(v) for k, v in obs.items()}, Columns.STATE_IN: {"h": h}}
+        )
+        no_t = m.forward_inference(
+            {Columns.OBS: {k: torch.as_tensor(v[:, 0]) for k, v in obs.items()}, Columns.STATE_IN: {"h": h}}
+        )
+        values = m.compute_values(
+            {Columns.OBS: {k: torch.as_tensor(v[:, 0]) for k, v in obs.items()}, Columns.STATE_IN: {"h": h}}
+        )
+        costs = m.compute_cost_values({Columns.OBS: {k: torch.as_tensor(v[:, 0]) for k, v in obs.items()}})
+    assert no_t[Columns.ACTION_DIST_INPUTS].shape == (3, 4)
+    assert values.shape == (3,) and costs.shape == (3,)
+    torch.testing.assert_close(no_t[Columns.ACTION_DIST_INPUTS], with_t[Columns.ACTION_DIST_INPUTS][:, 0])
+    torch.testing.assert_close(no_t[Columns.STATE_OUT]["h"], with_t[Columns.STATE_OUT]["h"])

@@ -44,6 +44,9 @@ def test_two_iterations_of_ours_report_cost_lambda_success(ray_session):
     algo = build_config("crowdgrid/CrowdNav-v0", "ppo-lag", preset, seed=0).build_algo()
     try:
         assert isinstance(algo.get_module(), CrowdAttentionGRUModule)
+        # The env runner feeds the module [B, ...] (no per-item time-rank connectors; see build_config).
+        names = [type(c).__name__ for c in algo.env_runner._env_to_module.connectors]
+        assert "AddTimeDimToBatchAndZeroPad" not in names and "BatchIndividualItems" in names, names
         rows = [flatten_result(algo.train()) for _ in range(2)]
     finally:
         algo.stop()
