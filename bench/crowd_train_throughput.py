@@ -7,7 +7,10 @@ algorithm with ``crowdgrid.policies.train.build_config`` (0 remote runners, lear
 * sampling: ``env_runner.sample(num_timesteps=B x 30)`` (env step + module forward + connectors), and
 * learning: ``learner_group.update(...)`` on those episodes (cost GAE, ``num_epochs`` x minibatches),
 
-and prints env steps/s for each and for the whole iteration (``sample + learn``), the median over iterations.
+and prints env steps/s for each and for their sum (``sample + learn``), the median over iterations; then
+times ``--iters`` whole ``Algorithm.train()`` iterations (sampling, learning, weight sync, the λ update and
+RLlib's metrics) and prints their median as ``train()`` — the training throughput a run sees, and the
+figure the "vs seed" ratio uses.
 Peers measured side by side in the same process: the same preset through Gymnasium's ``SyncVectorEnv`` of
 single envs (``--peer-sync``, RLlib's default vectorisation) and, for reference, the seed's published
 training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a GPU; crowd spec §10).
@@ -78,12 +81,19 @@ def measure(
             samples.append(steps / (t1 - t0))
             learns.append(steps / (t2 - t1))
             totals.append(steps / (t2 - t0))
+        trains = []  # the whole Algorithm.train() iteration (adds weight sync, lambda update, metrics)
+        for _ in range(iters):
+            t0 = time.perf_counter()
+            result = algorithm.train()
+            sampled = result["env_runners"].get("num_env_steps_sampled", batch)
+            trains.append(float(sampled) / (time.perf_counter() - t0))
     finally:
         algorithm.stop()
     return {
         "sample": statistics.median(samples),
         "learn": statistics.median(learns),
         "total": statistics.median(totals),
+        "train": statistics.median(trains),
         "batch": batch,
         "epochs": preset.num_epochs,
         "minibatch": preset.minibatch_size,
@@ -120,7 +130,7 @@ def main() -> None:
     )
     print(
         f"{'setting':34s} {'batch':>6s} {'ep':>3s} {'sample st/s':>12s} {'learn st/s':>11s} "
-        f"{'total st/s':>11s} {'vs seed':>8s}"
+        f"{'total st/s':>11s} {'train() st/s':>13s} {'vs seed':>8s}"
     )
     rows = [(f"batched VectorEnv B={b}", "vector_entry_point", b) for b in args.num_envs]
     if args.peer_sync:
@@ -129,7 +139,7 @@ def main() -> None:
         r = measure(args.preset, algo, b, args.iters, mode, args.epochs)
         print(
             f"{label:34s} {r['batch']:6d} {r['epochs']:3d} {r['sample']:12,.0f} {r['learn']:11,.0f} "
-            f"{r['total']:11,.0f} {r['total'] / SEED_STEPS_PER_S:7.2f}x",
+            f"{r['total']:11,.0f} {r['train']:13,.0f} {r['train'] / SEED_STEPS_PER_S:7.2f}x",
             flush=True,
         )
     print(f"seed (GenSafeNav, published): ~{SEED_STEPS_PER_S:.0f} env steps/s total on 128 processes + GPU")
