@@ -361,6 +361,15 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
         mean = self.actor(emb)
         return torch.cat([mean, self.log_std.expand_as(mean)], dim=-1)
 
+    def forward_exploration(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
+        """RLlib's, minus its ``eval()`` / ``train()`` toggles around every env-runner step (each walks all
+        ~45 submodules): no layer here behaves differently in the two modes (no dropout, no batch norm)."""
+        return self._forward_exploration(batch, **kwargs)
+
+    def forward_inference(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
+        """As :meth:`forward_exploration` (the result does not depend on train/eval mode)."""
+        return self._forward_inference(batch, **kwargs)
+
     def _forward(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
         emb, state_out = self._trunk(batch)
         return {Columns.ACTION_DIST_INPUTS: self._dist_inputs(emb), Columns.STATE_OUT: state_out}

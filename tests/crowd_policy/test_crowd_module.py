@@ -286,3 +286,27 @@ def test_inference_without_a_time_axis_matches_the_single_step_batch():
     assert values.shape == (3,) and costs.shape == (3,)
     torch.testing.assert_close(no_t[Columns.ACTION_DIST_INPUTS], with_t[Columns.ACTION_DIST_INPUTS][:, 0])
     torch.testing.assert_close(no_t[Columns.STATE_OUT]["h"], with_t[Columns.STATE_OUT]["h"])
+
+
+def test_exploration_and_inference_skip_mode_toggles_and_match_forward():
+    m = _module()
+    m.train()
+    obs = _obs(np.random.default_rng(7), [2, 20], T=1)
+    batch = {
+        Columns.OBS: {k: torch.as_tensor(v) for k, v in obs.items()},
+        Columns.STATE_IN: {"h": torch.zeros(2, 128)},
+    }
+    calls: list[bool] = []
+    orig = torch.nn.Module.train
+    torch.nn.Module.train = lambda self, mode=True: calls.append(mode) or orig(self, mode)
+    try:
+        explore = m.forward_exploration(batch)
+        infer = m.forward_inference(batch)
+    finally:
+        torch.nn.Module.train = orig
+    assert calls == [] and m.training  # no eval()/train() walk over the submodules
+    assert not explore[Columns.ACTION_DIST_INPUTS].requires_grad  # still under no_grad
+    with torch.no_grad():
+        ref = m._forward(batch)
+    for out in (explore, infer):
+        torch.testing.assert_close(out[Columns.ACTION_DIST_INPUTS], ref[Columns.ACTION_DIST_INPUTS])
