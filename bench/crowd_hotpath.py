@@ -58,9 +58,11 @@ def measure(block: Callable[[], int], runs: int, seconds: float) -> tuple[float,
 
 
 def _to_goal(obs: dict[str, np.ndarray]) -> np.ndarray:
-    node = obs["robot_node"].reshape(-1)
-    d = node[3:5] - node[0:2]
-    return (d / max(float(np.hypot(*d)), 1e-9)).astype(np.float32)
+    """The goal offset g - p as the velocity command: the env norm-rescales commands longer than v_pref
+    (documented behaviour), so this heads to the goal at v_pref and slows down within 1 m of it. One numpy
+    op: normalising here cost ~9 % of the measured PettingZoo rate (navground's driver is a constant)."""
+    node = obs["robot_node"][0]
+    return node[3:5] - node[0:2]
 
 
 def pettingzoo_block(**config) -> Callable[[], int]:
