@@ -6,7 +6,7 @@ Each preset (``ours`` → PPO-Lagrangian, ``rl_no_aci`` / ``rl_aci`` → PPO; se
 same share of a small machine and every one stops at the same step budget or wall-clock deadline. Per run it
 writes ``<output>/<preset>/metrics.csv`` (return, success, cost, λ, timings per iteration), the preset YAML,
 and the robot RLModule alone (``module/``, small: what ``crowdgrid evaluate`` and the ``pretrained:`` loader
-read) every ``--save-every`` iterations and at the end.
+read) every ``--save-every`` iterations and at the end (also on Ctrl-C and SIGTERM).
 
 The shipped checkpoints (``crowdgrid/policies/pretrained/``) came from::
 
@@ -24,6 +24,7 @@ import argparse
 import csv
 import datetime as dt
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -130,6 +131,10 @@ def main() -> None:
             shutil.rmtree(final)
         tmp.rename(final)
 
+    def _stop(signum, frame):  # SIGTERM (cluster preemption, `kill`): leave through the finally below
+        raise SystemExit(f"stopped by signal {signum}")
+
+    signal.signal(signal.SIGTERM, _stop)
     t0 = time.time()
     try:
         while True:
