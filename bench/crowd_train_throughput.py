@@ -7,10 +7,10 @@ algorithm with ``crowdgrid.policies.train.build_config`` (0 remote runners, lear
 * sampling: ``env_runner.sample(num_timesteps=B x 30)`` (env step + module forward + connectors), and
 * learning: ``learner_group.update(...)`` on those episodes (cost GAE, ``num_epochs`` x minibatches),
 
-and prints env steps/s for each and for their sum (``sample + learn``), the median over iterations; then
-times ``--iters`` whole ``Algorithm.train()`` iterations (sampling, learning, weight sync, the λ update and
-RLlib's metrics) and prints their median as ``train()`` — the training throughput a run sees, and the
-figure the "vs seed" ratio uses.
+and prints env steps/s for each and for their sum (``sample + learn``), the median over iterations. Before
+that it times ``--iters`` whole ``Algorithm.train()`` iterations on the fresh algorithm (sampling,
+learning, weight sync, the λ update and RLlib's metrics) and prints their median as ``train()`` — the
+training throughput a run sees, and the figure the "vs seed" ratio uses.
 Peers measured side by side in the same process: the same preset through Gymnasium's ``SyncVectorEnv`` of
 single envs (``--peer-sync``, RLlib's default vectorisation) and, for reference, the seed's published
 training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a GPU; crowd spec §10).
@@ -61,6 +61,13 @@ def measure(
     learners = algorithm.learner_group
     samples, learns, totals = [], [], []
     try:
+        algorithm.train()  # warm-up (compilation, allocator)
+        trains = []  # the whole Algorithm.train() iteration (adds weight sync, lambda update, metrics)
+        for _ in range(iters):
+            t0 = time.perf_counter()
+            result = algorithm.train()
+            sampled = result["env_runners"].get("num_env_steps_sampled", batch)
+            trains.append(float(sampled) / (time.perf_counter() - t0))
         for i in range(iters + 1):
             t0 = time.perf_counter()
             episodes = runner.sample(num_timesteps=batch)
@@ -81,12 +88,6 @@ def measure(
             samples.append(steps / (t1 - t0))
             learns.append(steps / (t2 - t1))
             totals.append(steps / (t2 - t0))
-        trains = []  # the whole Algorithm.train() iteration (adds weight sync, lambda update, metrics)
-        for _ in range(iters):
-            t0 = time.perf_counter()
-            result = algorithm.train()
-            sampled = result["env_runners"].get("num_env_steps_sampled", batch)
-            trains.append(float(sampled) / (time.perf_counter() - t0))
     finally:
         algorithm.stop()
     return {
