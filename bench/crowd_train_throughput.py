@@ -73,8 +73,7 @@ def measure(
             episodes = runner.sample(num_timesteps=batch)
             t1 = time.perf_counter()
             steps = sum(len(e) for e in episodes)
-            metrics = runner.get_metrics()
-            cost = metrics.get(EPISODE_COST) if isinstance(metrics, dict) else None
+            runner.get_metrics()  # drain the runner's metrics each iteration, as Algorithm.train() does
             learners.update(
                 episodes=episodes,
                 timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: (i + 1) * batch, EPISODE_COST: None},
@@ -82,7 +81,6 @@ def measure(
                 minibatch_size=preset.minibatch_size,
             )
             t2 = time.perf_counter()
-            del cost
             if i == 0:
                 continue  # warm-up (compilation, allocator)
             samples.append(steps / (t1 - t0))

@@ -8,10 +8,11 @@ writes ``<output>/<preset>/metrics.csv`` (return, success, cost, λ, timings per
 and the robot RLModule alone (``module/``, small: what ``crowdgrid evaluate`` and the ``pretrained:`` loader
 read) every ``--save-every`` iterations and at the end (also on Ctrl-C and SIGTERM).
 
-The shipped checkpoints (``crowdgrid/policies/pretrained/``) came from::
+The shipped checkpoints (``crowdgrid/policies/pretrained/``) came from several calls like the one below,
+each continuing the previous with ``--init-from``; every call is recorded in the checkpoint's ``info.json``::
 
     python examples/train_crowd.py --presets ours rl_no_aci --seed 0 --stop-timesteps 2000000 \\
-        --deadline 09:45 --output runs/crowd
+        --deadline 09:20 --output runs/crowd
 
 For one run with the standard CLI instead (checkpoints, CSV, TensorBoard)::
 

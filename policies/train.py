@@ -101,7 +101,7 @@ def build_config(
     from crowdgrid.policies.ppo_lag import EpisodeCostCallback, ppo_lag_config
     from crowdgrid.policies.registration import register_rllib
 
-    get_spec(env_id)  # ValueError naming the known IDs
+    spec = get_spec(env_id)  # ValueError naming the known IDs
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     preset = get_preset(preset) if isinstance(preset, str) else preset
@@ -156,7 +156,7 @@ def build_config(
             add_default_connectors_to_env_to_module_pipeline=False,
             env_to_module_connector=env_to_module_without_time_rank,
         )
-    if get_spec(env_id).family == "crowd":
+    if spec.family == "crowd":
         # The crowd action space is Box(-inf, inf): RLlib's unsquash/clip are the identity on it, done per
         # sub-env and action; the env norm-clips over-long actions itself.
         config = config.environment(normalize_actions=False, clip_actions=False)
