@@ -156,6 +156,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         self.agents: list[str] = []
         self._obs_space = flat_space(cfg) if cfg.obs_mode == "flat" else dict_space(cfg)
         self._flat_obs = cfg.obs_mode == "flat"
+        self._flat_size = cfg.flat_size
         self._obs_layout = _layout(cfg.max_observed_humans, cfg.obs_steps)  # (key, start, stop, shape)
         # (key, slice, shape or None): 1-D leaves need no reshape of their slice
         self._obs_slices = tuple(
@@ -236,12 +237,14 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         action = np.asarray(actions[ROBOT], dtype=np.float64)
         if action.shape != (2,):
             raise ValueError(f"action of {ROBOT} must have shape (2,), got {action.shape}")
+        flat = np.empty((1, self._flat_size), np.float32)
         res = sim.step(
             self._state,
             action,
             [self.np_random],
             human_actions=human_actions,
             uncertainty_rng=self._uncertainty_rng,
+            obs_out=flat,
         )
         self._last_result = res
         s = self._state
@@ -281,7 +284,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             }
             if self._recorder is not None:
                 info["episode_record"] = self._recorder.finish(outcome)
-        observations = self._observations()
+        observations = self._observations(flat[0])
         rewards = {ROBOT: reward}
         infos = {ROBOT: info}
         if self.human_agents:
@@ -303,8 +306,10 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         return observations, rewards, terminations, truncations, infos
 
     # -- observations ----------------------------------------------------------------------------------
-    def _observations(self) -> dict[str, Any]:
-        flat = flat_observation(self._state)[0]
+    def _observations(self, flat: np.ndarray | None = None) -> dict[str, Any]:
+        """Observations of the current state (``flat``: the robot's flat row if already computed)."""
+        if flat is None:
+            flat = flat_observation(self._state)[0]
         out = {ROBOT: self._format(flat)}
         for i, agent in enumerate(self.human_agents):
             out[agent] = self._format(self._human_flat(i))

@@ -41,8 +41,10 @@ except ImportError:  # pragma: no cover - renamed/removed: the step falls back t
     _cost_intrusion = None
 from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
+from crowdgrid.envs.observation import _fill_observation
 from crowdgrid.envs.scenarios import obstacle_arrays, obstacle_distance
 from crowdgrid.envs.state import CrowdState, allocate_state
+from crowdgrid.envs.uncertainty import _observe_cv_fused
 
 __all__ = [
     "EVENTS",
@@ -132,6 +134,9 @@ def _orca_kernel_args(config: CrowdConfig) -> tuple | None:
 
 
 ORCA_PRANGE = os.environ.get("CROWDGRID_SIM_PRANGE", "0") == "1"
+TAIL_FUSED = True
+"""Run step 7 (+ the flat observation) of steps without resets or respawns in one Numba call
+(``_sense_cost_fill``); False takes the call-by-call path (same results; tests compare the two)."""
 """Whether :func:`step` may use the ``prange`` ORCA kernel (from ``agents.orca.PARALLEL_MIN_BATCH`` envs on).
 
 Off by default: the env steps every batch with the serial kernel. On the shared 2-core machine (Numba's
@@ -342,6 +347,32 @@ def _cost_finish(position, radius, visible, predictions, conformal_radius, predi
                     predicted)  # fmt: skip
     _finish(reward, current, predicted, scale, terminated, truncated, episode_return, episode_cost, cost,
             cost_current, cost_predicted, done)  # fmt: skip
+
+
+@njit(cache=True)
+def _sense_cost_fill(position, radius, sensor_range, visible,
+                     past_predictions, past_radius, past_valid, delta, weights, index, gammas, alpha, sigma,
+                     eta, loss_seed, do_update, uniforms, history, history_mask, scores, score_valid, covered,
+                     dt, predictions, prediction_valid, mode_mean, lo, hi, conformal_radius,
+                     kc, comfort, scale, reward, terminated, truncated, episode_return, episode_cost, cost,
+                     cost_current, cost_predicted, done, velocity, goal, v_pref, n_obs, pad,
+                     obs):  # pragma: no cover  # fmt: skip
+    """Step 7 of the common case in one dispatch: :func:`_visibility`, the uncertainty pipeline's CV step
+    (``_observe_cv_fused``, arguments from ``UncertaintyPipeline._cv_args``), :func:`_cost_finish` and, when
+    ``obs`` has B rows, the flat observation (``observation._fill_observation``). Same results as the calls
+    one by one."""
+    _visibility(position, radius, sensor_range, visible)
+    humans = np.ascontiguousarray(position[:, :-1])
+    _observe_cv_fused(humans, visible, past_predictions, past_radius, past_valid, delta, weights, index,
+                      gammas, alpha, sigma, eta, loss_seed, do_update, uniforms, history, history_mask,
+                      scores, score_valid, covered, dt, predictions, prediction_valid, mode_mean, lo, hi,
+                      conformal_radius)  # fmt: skip
+    _cost_finish(position, radius, visible, predictions, conformal_radius, prediction_valid, kc, comfort,
+                 scale, reward, terminated, truncated, episode_return, episode_cost, cost, cost_current,
+                 cost_predicted, done)  # fmt: skip
+    if obs.shape[0] == position.shape[0]:
+        _fill_observation(position, velocity, goal, radius, v_pref, visible, predictions, prediction_valid,
+                          conformal_radius, n_obs, pad, obs)  # fmt: skip
 
 
 _ONES: dict[int, np.ndarray] = {}
@@ -831,6 +862,7 @@ class _Plan:
     fused: bool  # steps 2-5 in one Numba call (ORCA without groups or API-driven humans, serial kernel)
     cost_fused: bool  # cost + episode sums in one Numba call (the cost module's kernel is available)
     cv_fast: bool  # the uncertainty pipeline's unchecked CV path (predictor "cv", K >= 1)
+    tail_fused: bool  # step 7 (+ the flat observation) in one Numba call when no env resets or respawns
     cap: float  # preferred-speed cap [m/s] (<= 0: none)
     rushing_speed: float
     sensor_range: float
@@ -853,6 +885,9 @@ class _Plan:
     cost_factor: float
     obstacle_edges: np.ndarray  # (E, 4) [m] static obstacle edges (scenarios.obstacle_arrays)
     obstacle_starts: np.ndarray  # (P + 1,) int64 polygon edge ranges
+    n_obs: int  # N_o, humans in the observation
+    pad: float  # observation padding value
+    no_obs: np.ndarray  # (0, flat_size) float32: "no observation requested" for _sense_cost_fill
 
 
 _PLANS: dict[int, _Plan] = {}
@@ -865,16 +900,19 @@ def _plan(config: CrowdConfig) -> _Plan:
     cap = config.human_pref_speed_cap
     orca_args = _orca_kernel_args(config) if config.human_model == "orca" else None
     orca = config.human_model == "orca" and not config.groups
+    cv_fast = config.predictor == "cv" and config.obs_steps > 0
+    cost_fused = (
+        _cost_intrusion is not None and config.cost_factor >= 0 and config.dt > 0 and config.cost_comfort >= 0
+    )
+    need_truth = bool(config.metrics or config.predictor == "truth")
     plan = _Plan(
         orca=config.human_model == "orca" and not config.groups,
         orca_fn=_orca_call(config) if config.human_model == "orca" else None,
         orca_args=orca_args,
-        cv_fast=config.predictor == "cv" and config.obs_steps > 0,
+        cv_fast=cv_fast,
+        tail_fused=cv_fast and cost_fused and not need_truth and config.reward != "crowdnavpp",
         fused=orca and orca_args is not None and config.num_human_agents == 0,
-        cost_fused=_cost_intrusion is not None
-        and config.cost_factor >= 0
-        and config.dt > 0
-        and config.cost_comfort >= 0,
+        cost_fused=cost_fused,
         cap=-1.0 if cap is None else float(cap),
         rushing_speed=float(config.rushing_speed),
         sensor_range=float(config.sensor_range),
@@ -888,7 +926,7 @@ def _plan(config: CrowdConfig) -> _Plan:
         discomfort=float(config.discomfort_factor),
         period=int(config.goal_change_period),
         groups=bool(config.groups),
-        need_truth=bool(config.metrics or config.predictor == "truth"),
+        need_truth=need_truth,
         num_human_agents=int(config.num_human_agents),
         obs_steps=int(config.obs_steps),
         cost_steps=min(config.cost_predicted_steps, config.obs_steps),
@@ -897,6 +935,9 @@ def _plan(config: CrowdConfig) -> _Plan:
         cost_factor=float(config.cost_factor),
         obstacle_edges=obstacle_arrays(config)[0],
         obstacle_starts=obstacle_arrays(config)[1],
+        n_obs=int(config.max_observed_humans),
+        pad=float(config.padding_value),
+        no_obs=np.empty((0, config.flat_size), np.float32),
     )
     if len(_PLANS) > 64:  # bounded: sweeps create many configs
         _PLANS.clear()
@@ -912,6 +953,7 @@ def step(
     reset_envs: np.ndarray | None = None,
     human_actions: np.ndarray | None = None,
     uncertainty_rng: np.random.Generator | None = None,
+    obs_out: np.ndarray | None = None,
 ) -> StepResult:
     """Advance every env by one step (spec §2 order); envs in ``reset_envs`` are reset instead.
 
@@ -924,6 +966,8 @@ def step(
         human_actions: (B, k, 2) velocity commands [m/s] of the API-driven humans 0..k-1
             (``num_human_agents = k``), norm-rescaled to their v_pref.
         uncertainty_rng: generator of the shared uncertainty pipeline (default ``rngs[0]``).
+        obs_out: optional (B, flat_size) float32 array that receives ``flat_observation(state)`` of the new
+            state (filled inside the step's last Numba call on the common path).
     """
     cfg = state.config
     plan = _plan(cfg)
@@ -967,8 +1011,25 @@ def step(
             state, plan, action, stepping, human_actions, reward, event, terminated, truncated, d_min,
             goal_change, respawn_check,
         )  # fmt: skip
-    # 6. goal changes, then respawns (skipped for envs being reset)
     respawned = np.zeros((B, N), bool)
+    if plan.tail_fused and TAIL_FUSED and not n_check and not any_reset and state.uncertainty is not None:
+        # common case: no goal change, respawn or reset: step 7 (+ the observation) in one Numba call
+        pipe = state.uncertainty
+        cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
+        done = np.empty(B, bool)
+        _sense_cost_fill(
+            position, state.radius, plan.sensor_range, state.visible, *pipe._cv_args(urng), plan.cost_steps,
+            plan.cost_comfort, plan.cost_scale, reward, terminated, truncated, state.episode_return,
+            state.episode_cost, cost, cost_current, cost_predicted, done, state.velocity, state.goal,
+            state.v_pref, plan.n_obs, plan.pad, plan.no_obs if obs_out is None else obs_out,
+        )  # fmt: skip
+        state.predictions = pipe.predictions
+        state.conformal_radius = pipe.radius
+        state.prediction_valid = pipe.prediction_valid
+        state.done = done
+        return StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
+                          respawned, np.zeros(B, bool))  # fmt: skip
+    # 6. goal changes, then respawns (skipped for envs being reset)
     if n_check:
         for b in np.flatnonzero(respawn_check):
             if goal_change[b]:
@@ -1003,10 +1064,15 @@ def step(
                          respawned, np.zeros(B, bool))  # fmt: skip
         if truth is not None and cfg.metrics:
             _intrusion_probe(state, res, truth, stepping)
-        return res
-    depths = _cost_depths(state, plan)
-    return _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_min, respawned, truth,
-                        stepping, resetting if any_reset else None)  # fmt: skip
+    else:
+        depths = _cost_depths(state, plan)
+        res = _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_min, respawned, truth,
+                           stepping, resetting if any_reset else None)  # fmt: skip
+    if obs_out is not None:
+        _fill_observation(state.position, state.velocity, state.goal, state.radius, state.v_pref,
+                          state.visible, state.predictions, state.prediction_valid, state.conformal_radius,
+                          plan.n_obs, plan.pad, obs_out)  # fmt: skip
+    return res
 
 
 def _velocities_and_advance(state, plan, action, stepping, human_actions, reward, event, terminated,

@@ -402,12 +402,18 @@ class UncertaintyPipeline:
         """:meth:`observe` for the CV predictor (K ≥ 1) without argument checks or copies, for callers whose
         arrays are well-typed by construction (the crowd env's (B, N, 2) float64 position view and (B, N)
         bool visibility). Same results."""
+        _observe_cv_fused(positions, visible, *self._cv_args(rng))
+
+    def _cv_args(self, rng: np.random.Generator) -> tuple:
+        """The arguments of ``_observe_cv_fused`` after (positions, visible), drawing this step's DtACI
+        uniforms from ``rng`` (nothing is drawn in ``"mean"`` mode or without uncertainty). For callers that
+        fuse the CV step into a larger Numba kernel (the crowd env's step)."""
         s = self.state
         uniforms = (
             rng.random((self.num_envs, self.num_humans, self.horizon)) if self._sampled else self._zeros
         )
-        _observe_cv_fused(
-            positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
+        return (
+            s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
             self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, self._has_uncertainty, uniforms,
             s.history, s.history_mask, s.scores, s.score_valid, s.covered,
             self.dt, s.predictions, s.prediction_valid, self._mode_mean, _CLIP[0], _CLIP[1], s.radius,

@@ -105,8 +105,14 @@ class CrowdNavVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (B, 2):
             raise ValueError(f"actions must have shape {(B, 2)}, got {a.shape}")
+        flat = np.empty((B, self.config.flat_size), np.float32)
         res = sim.step(
-            self._state, a, self._rngs, reset_envs=self._autoreset, uncertainty_rng=self._uncertainty_rng
+            self._state,
+            a,
+            self._rngs,
+            reset_envs=self._autoreset,
+            uncertainty_rng=self._uncertainty_rng,
+            obs_out=flat,
         )
         s = self._state
         done = res.terminated | res.truncated
@@ -131,10 +137,12 @@ class CrowdNavVectorEnv(VectorEnv):
                 infos[key] = np.where(done, v, np.zeros_like(v))
                 infos[f"_{key}"] = done.copy()
         self._autoreset = done.copy()
-        return self._obs(), res.reward.astype(np.float64), res.terminated.copy(), res.truncated.copy(), infos
+        obs = self._obs(flat)
+        return obs, res.reward.astype(np.float64), res.terminated.copy(), res.truncated.copy(), infos
 
-    def _obs(self) -> Any:
-        flat = flat_observation(self._state)
+    def _obs(self, flat: np.ndarray | None = None) -> Any:
+        if flat is None:
+            flat = flat_observation(self._state)
         if self.config.obs_mode == "flat":
             return flat
         return unflatten_obs(flat, self.config)

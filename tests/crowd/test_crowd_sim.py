@@ -223,3 +223,35 @@ def test_moussaid_groups():
         assert np.all(speed <= state.human_v_pref * (1 + 1e-9))
     with pytest.raises(ValueError, match="human_model"):
         CrowdConfig.preset("groups", group_model="moussaid")
+
+
+@pytest.mark.parametrize(
+    "fields", [{}, {"scenario": "rushing"}, {"aci_mode": "mean"}, {"uncertainty": "none"}]
+)
+def test_fused_step_tail_matches_call_by_call(monkeypatch, fields):
+    # The common-case step (no reset/respawn) runs visibility, CV + DtACI, cost and the observation in one
+    # Numba call; the call-by-call path must give bit-identical episodes, and the fused path must be taken.
+    calls = []
+    kernel = sim._sense_cost_fill
+    monkeypatch.setattr(sim, "_sense_cost_fill", lambda *a: calls.append(1) or kernel(*a))
+    fused = _rollout(crowd_nav_v0.parallel_env(**fields), 11, 250)
+    assert len(calls) > 150
+    monkeypatch.setattr(sim, "TAIL_FUSED", False)
+    del calls[:]
+    plain = _rollout(crowd_nav_v0.parallel_env(**fields), 11, 250)
+    assert not calls
+    _equal(fused, plain)
+
+
+@pytest.mark.parametrize("B", [1, 4])
+def test_step_obs_out_is_the_flat_observation(B):
+    # obs_out is filled inside the fused kernel on plain steps and after the step on reset/respawn steps
+    state, rngs, urng, _ = make_core(B, seed=4, max_steps=40)
+    act_rng = np.random.default_rng(0)
+    done = np.zeros(B, bool)
+    for _ in range(120):
+        out = np.full((B, state.config.flat_size), np.nan, np.float32)
+        res = sim.step(state, act_rng.uniform(-1, 1, (B, 2)), rngs, reset_envs=done, uncertainty_rng=urng,
+                       obs_out=out)  # fmt: skip
+        np.testing.assert_array_equal(out, flat_observation(state))
+        done = res.terminated | res.truncated
