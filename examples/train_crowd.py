@@ -14,6 +14,12 @@ each continuing the previous with ``--init-from``; every call is recorded in the
     python examples/train_crowd.py --presets ours rl_no_aci --seed 0 --stop-timesteps 2000000 \\
         --deadline 09:20 --output runs/crowd
 
+Variants of a preset take ``--set`` (env fields) / ``--lagrange`` (PPO-Lagrangian settings) and a ``--tag``
+that names the run ``<preset>-<tag>``; e.g. the λ-capped and the standardised-cost-advantage probes::
+
+    python examples/train_crowd.py --presets ours --lagrange lambda_max=2 --tag cap2 --init-from runs/crowd4 ...
+    python examples/train_crowd.py --presets ours --lagrange standardize_cost_adv=true --tag std ...
+
 For one run with the standard CLI instead (checkpoints, CSV, TensorBoard)::
 
     crowdgrid train crowdgrid/CrowdNav-v0 --algo ppo-lag --preset ours --stop-timesteps 2000000
@@ -24,6 +30,7 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime as dt
+import math
 import os
 import signal
 import time
@@ -52,17 +59,30 @@ def main() -> None:
     parser.add_argument("--output", default="runs/crowd")
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an env field")
+    parser.add_argument(
+        "--lagrange", action="append", default=[], metavar="KEY=VALUE",
+        help="override a PPO-Lagrangian setting (e.g. standardize_cost_adv=true, lambda_max=2)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--tag", default=None,
+        help="run name suffix: runs are <output>/<preset>-<tag> (needed with --set/--lagrange); --init-from "
+        "reads <init-from>/<preset>-<tag>, else <init-from>/<preset>",
+    )  # fmt: skip
     parser.add_argument(
         "--init-from", default=None,
         help="runs root of an earlier call: continue each preset from <dir>/<preset>/module (weights; λ from "
         "its metrics.csv; curves continue its step count). Optimiser state is not carried over.",
     )  # fmt: skip
     args = parser.parse_args()
+    if (args.set or args.lagrange) and not args.tag:
+        parser.error("--set/--lagrange change the preset: name the variant with --tag")
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 
     import torch
     from ray.rllib.core import DEFAULT_MODULE_ID
 
+    from crowdgrid.policies.cli import _env_overrides
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
     from crowdgrid.policies.presets import get_preset, save_preset
     from crowdgrid.policies.train import (
@@ -77,9 +97,21 @@ def main() -> None:
     deadline = _deadline(args.deadline)
     ensure_ray(num_cpus=2)
     runs = {}
-    for name in args.presets:
-        preset = get_preset(name)
-        algo_name = CROWD_ALGOS.get(name, "ppo")
+    env_overrides = _env_overrides(args.set)
+    lagrange_overrides = _env_overrides(args.lagrange)
+    extra = "".join(f" --set {x}" for x in args.set) + "".join(f" --lagrange {x}" for x in args.lagrange)
+    extra += f" --tag {args.tag}" if args.tag else ""
+    for preset_name in args.presets:
+        preset = get_preset(preset_name)
+        algo_name = CROWD_ALGOS.get(preset_name, "ppo")
+        name = f"{preset_name}-{args.tag}" if args.tag else preset_name
+        if env_overrides:
+            preset = preset.replace(env_config={**preset.env_config, **env_overrides})
+        if lagrange_overrides:
+            if not preset.lagrange:
+                raise ValueError(f"--lagrange given but preset {preset_name!r} trains with plain PPO")
+            preset = preset.replace(lagrange={**preset.lagrange, **lagrange_overrides})
+        preset = preset.replace(name=name)
         out = Path(args.output) / name
         out.mkdir(parents=True, exist_ok=True)
         save_preset(preset, out / "preset.yaml")
@@ -87,16 +119,20 @@ def main() -> None:
             f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
             f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}"
             + (f" --init-from {args.init_from}" if args.init_from else "")
+            + extra
             + "\n"
             f"algo={algo_name} env={args.env_id}\n"
         )
         prev_rows: list[dict] = []
         if args.init_from:
             prev = Path(args.init_from) / name
+            if not prev.is_dir():
+                prev = Path(args.init_from) / preset_name
             prev_rows = list(csv.DictReader((prev / "metrics.csv").open()))
             lam = prev_rows[-1].get("lambda", "nan")
             if preset.lagrange and lam not in ("", "nan"):
-                preset = preset.replace(lagrange={**preset.lagrange, "lambda_init": float(lam)})
+                lam = min(float(lam), float(preset.lagrange.get("lambda_max", math.inf)))
+                preset = preset.replace(lagrange={**preset.lagrange, "lambda_init": lam})
         algorithm = build_config(args.env_id, algo_name, preset, seed=args.seed).build_algo()
         offset = {"iteration": 0.0, "timesteps": 0.0}
         if args.init_from:
