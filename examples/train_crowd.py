@@ -17,7 +17,7 @@ each continuing the previous with ``--init-from``; every call is recorded in the
 Variants of a preset take ``--set`` (env fields) / ``--lagrange`` (PPO-Lagrangian settings) and a ``--tag``
 that names the run ``<preset>-<tag>``; e.g. the λ-capped and the standardised-cost-advantage probes::
 
-    python examples/train_crowd.py --presets ours --lagrange lambda_max=2 --tag cap2 --init-from runs/crowd4 ...
+    python examples/train_crowd.py --presets ours --lagrange lambda_max=2 --tag cap2 ...
     python examples/train_crowd.py --presets ours --lagrange standardize_cost_adv=true --tag std ...
 
 For one run with the standard CLI instead (checkpoints, CSV, TensorBoard)::
@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--output", default="runs/crowd")
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an env field")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override env field")
     parser.add_argument(
         "--lagrange", action="append", default=[], metavar="KEY=VALUE",
         help="override a PPO-Lagrangian setting (e.g. standardize_cost_adv=true, lambda_max=2)",
