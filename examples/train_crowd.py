@@ -65,6 +65,11 @@ def main() -> None:
         help="override a PPO-Lagrangian setting (e.g. standardize_cost_adv=true, lambda_max=2)",
     )  # fmt: skip
     parser.add_argument(
+        "--override", action="append", default=[], metavar="KEY=VALUE",
+        help="override a preset field (e.g. vf_loss_coeff=0.25, truncation_as_terminal=true) or, as "
+        "model.KEY=VALUE, a model_config entry (e.g. model.learn_log_std=false)",
+    )  # fmt: skip
+    parser.add_argument(
         "--tag", default=None,
         help="run name suffix: runs are <output>/<preset>-<tag> (needed with --set/--lagrange); --init-from "
         "reads <init-from>/<preset>-<tag>, else <init-from>/<preset>",
@@ -75,8 +80,8 @@ def main() -> None:
         "its metrics.csv; curves continue its step count). Optimiser state is not carried over.",
     )  # fmt: skip
     args = parser.parse_args()
-    if (args.set or args.lagrange) and not args.tag:
-        parser.error("--set/--lagrange change the preset: name the variant with --tag")
+    if (args.set or args.lagrange or args.override) and not args.tag:
+        parser.error("--set/--lagrange/--override change the preset: name the variant with --tag")
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 
     import torch
@@ -99,7 +104,21 @@ def main() -> None:
     runs = {}
     env_overrides = _env_overrides(args.set)
     lagrange_overrides = _env_overrides(args.lagrange)
+    overrides = _env_overrides(args.override)
+    model_overrides = {k[len("model.") :]: v for k, v in overrides.items() if k.startswith("model.")}
+    field_overrides = {k: v for k, v in overrides.items() if not k.startswith("model.")}
+    bad = set(field_overrides) & {"name", "env_config", "lagrange", "model_config", "family", "module"}
+    import dataclasses
+
+    from crowdgrid.policies.presets import Preset
+
+    unknown = set(field_overrides) - {f.name for f in dataclasses.fields(Preset)}
+    if bad or unknown:
+        parser.error(
+            f"--override cannot set {sorted(bad | unknown)} (preset fields; --set / --lagrange / model.KEY)"
+        )
     extra = "".join(f" --set {x}" for x in args.set) + "".join(f" --lagrange {x}" for x in args.lagrange)
+    extra += "".join(f" --override {x}" for x in args.override)
     extra += f" --tag {args.tag}" if args.tag else ""
     for preset_name in args.presets:
         preset = get_preset(preset_name)
@@ -111,7 +130,9 @@ def main() -> None:
             if not preset.lagrange:
                 raise ValueError(f"--lagrange given but preset {preset_name!r} trains with plain PPO")
             preset = preset.replace(lagrange={**preset.lagrange, **lagrange_overrides})
-        preset = preset.replace(name=name)
+        if model_overrides:
+            preset = preset.replace(model_config={**preset.model_config, **model_overrides})
+        preset = preset.replace(name=name, **field_overrides)
         out = Path(args.output) / name
         out.mkdir(parents=True, exist_ok=True)
         save_preset(preset, out / "preset.yaml")

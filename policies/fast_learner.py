@@ -81,7 +81,14 @@ class FusedGradientsMixin:
 
 
 class FastPPOTorchLearner(FusedGradientsMixin, PPOTorchLearner):
-    """RLlib's PPO torch learner with fused gradient post-processing and multi-tensor Adam."""
+    """RLlib's PPO torch learner with fused gradient post-processing and multi-tensor Adam (and the
+    ``truncation_as_terminal`` learner setting: ``ppo_lag.install_truncations_as_terminal``)."""
+
+    def build(self) -> None:
+        super().build()
+        from crowdgrid.policies.ppo_lag import install_truncations_as_terminal
+
+        install_truncations_as_terminal(self)
 
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         module = self._module[module_id]

@@ -32,6 +32,7 @@ LAGRANGE_DEFAULTS: dict[str, Any] = {
     "cost_key": "cost",  # infos key of the per-step cost
     "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)
     "cost_truncation_as_terminal": False,  # True: no cost bootstrap at env truncation (seed)
+    "truncation_as_terminal": False,  # True: no reward *and* cost bootstrap at env truncation (seed)
 }
 
 

@@ -116,6 +116,32 @@ class _RecordEnvTruncations(ConnectorV2):
         return batch
 
 
+class TruncationsAsTerminal(ConnectorV2):
+    """Learner connector (put it first): env-truncated episodes become terminated ones, so neither the reward
+    GAE nor :class:`CostGAE` bootstraps at a time-out — the seed's (CrowdNav++/GenSafeNav) treatment, where a
+    robot that runs out the clock loses the value it was still expecting. Chunks cut at a fragment boundary
+    are not done and stay bootstrapped. Installed by :func:`install_truncations_as_terminal` (learner setting
+    ``truncation_as_terminal``, from ``Preset.truncation_as_terminal``)."""
+
+    def __call__(self, *, rl_module, batch, episodes, shared_data=None, **kwargs):
+        for e in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False):
+            if e.is_truncated and not e.is_terminated:
+                e.is_terminated = True
+                e.is_truncated = False
+        return batch
+
+
+def install_truncations_as_terminal(learner: Any) -> None:
+    """Put :class:`TruncationsAsTerminal` before ``AddOneTsToEpisodesAndTruncate`` in ``learner``'s pipeline
+    when its ``learner_config_dict["truncation_as_terminal"]`` is set (after that connector every cut chunk
+    looks truncated)."""
+    if not (learner.config.learner_config_dict or {}).get("truncation_as_terminal"):
+        return
+    if learner._learner_connector is None or not learner.config.add_default_connectors_to_learner_pipeline:
+        raise ValueError("truncation_as_terminal needs RLlib's default learner connectors")
+    learner._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, TruncationsAsTerminal())
+
+
 class CostGAE(ConnectorV2):
     """Learner connector: cost GAE from ``infos[cost_key]``, after ``GeneralAdvantageEstimation``."""
 
@@ -220,6 +246,7 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
             )
             if self.lagrange_settings["cost_truncation_as_terminal"]:
                 self._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, _RecordEnvTruncations())
+        install_truncations_as_terminal(self)
 
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         module = self._module[module_id]

@@ -73,6 +73,9 @@ class Preset:
     grad_clip: float | None = 0.5
     """Global gradient-norm clip (``None``: none)."""
     use_kl_loss: bool = False
+    truncation_as_terminal: bool = False
+    """Treat env truncations (time-outs) as terminal in the reward and cost GAE (no bootstrap), as the crowd
+    seed does; default False: truncations bootstrap (``ppo_lag.TruncationsAsTerminal``)."""
     """Add PPO's adaptive KL penalty."""
     lagrange: dict[str, Any] = field(default_factory=dict)
     """``learner_config_dict`` overrides for PPO-Lagrangian (keys of

@@ -107,8 +107,11 @@ def build_config(
     preset = get_preset(preset) if isinstance(preset, str) else preset
     register_rllib()
     env_cfg = {**preset.env_config, **dict(env_config or {})}
+    learner_settings = dict(preset.lagrange)
+    if preset.truncation_as_terminal:
+        learner_settings["truncation_as_terminal"] = True
     if algo == "ppo-lag":
-        config = ppo_lag_config(**preset.lagrange)
+        config = ppo_lag_config(**learner_settings)
     else:  # the settings only size the callback's episode window for PPO (same curves as PPO-Lag)
         from crowdgrid.policies.fast_learner import FastPPOTorchLearner
         from crowdgrid.policies.lagrange import lagrange_settings
@@ -117,7 +120,7 @@ def build_config(
             PPOConfig()
             .callbacks(EpisodeCostCallback)
             .learners(
-                learner_class=FastPPOTorchLearner, learner_config_dict=lagrange_settings(preset.lagrange)
+                learner_class=FastPPOTorchLearner, learner_config_dict=lagrange_settings(learner_settings)
             )
         )
     module_class = _resolve_class(preset.module)

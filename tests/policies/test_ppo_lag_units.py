@@ -188,3 +188,71 @@ def test_learner_update_moves_lambda_before_sgd_and_logs_cvf(runner_and_config):
             minibatch_size=100,
         )
     assert learner.lagrange.value == 0.0
+
+
+@pytest.mark.parametrize("as_terminal", [False, True])
+def test_truncations_as_terminal_stop_the_reward_and_cost_bootstrap(runner_and_config, as_terminal):
+    # Preset.truncation_as_terminal puts TruncationsAsTerminal first in the learner pipeline: env time-outs
+    # get no bootstrap in the reward GAE or the cost GAE; fragment cuts (not done) still bootstrap.
+    import torch
+    from ray.rllib.core import DEFAULT_MODULE_ID
+    from ray.rllib.evaluation.postprocessing import Postprocessing
+
+    from crowdgrid.policies.ppo_lag import COST_VALUE_TARGETS
+
+    runner, cfg = runner_and_config
+    if as_terminal:
+        cfg = cfg.copy(copy_frozen=False)
+        cfg.learners(learner_config_dict={**cfg.learner_config_dict, "truncation_as_terminal": True})
+    episodes = runner.sample(num_timesteps=60)
+    env_truncated = [bool(e.is_truncated) and e.is_done for e in episodes]
+    assert any(env_truncated) and not all(e.is_done for e in episodes)  # time-outs and cut chunks present
+    learner = cfg.build_learner(spaces=runner.get_spaces())
+    module = learner.module[DEFAULT_MODULE_ID]
+    v = 0.5
+    with torch.no_grad():
+        for head in (module.vf, module.cost_vf):
+            for p in head.parameters():
+                p.zero_()
+            head.bias.fill_(v)
+    want_r, want_c = [], []
+    for e, timed_out in zip(episodes, env_truncated):
+        terminal = bool(e.is_terminated) or (as_terminal and timed_out)
+        rewards = [float(r) for r in e.get_rewards()]
+        costs = [float(i.get("cost", 0.0)) for i in e.get_infos()[1:]]
+        want_r.append(
+            np.append(_hand_cost_targets(rewards, terminal, v, gamma=cfg.gamma, lam=cfg.lambda_), 0)
+        )
+        want_c.append(np.append(_hand_cost_targets(costs, terminal, v, gamma=cfg.gamma, lam=cfg.lambda_), 0))
+    batch = learner._learner_connector(
+        rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={},
+        metrics=learner.metrics,
+    )  # fmt: skip
+    b = batch[DEFAULT_MODULE_ID]
+    mask = b["loss_mask"].numpy()
+    np.testing.assert_allclose(
+        b[Postprocessing.VALUE_TARGETS].numpy()[mask], np.concatenate(want_r)[mask], rtol=1e-5, atol=1e-5
+    )
+    np.testing.assert_allclose(
+        b[COST_VALUE_TARGETS].numpy()[mask], np.concatenate(want_c)[mask], rtol=1e-5, atol=1e-5
+    )
+
+
+def test_plain_ppo_learner_installs_truncations_as_terminal_before_add_one_ts():
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+    from tiny_grid import tiny_config
+
+    from crowdgrid.policies.fast_learner import FastPPOTorchLearner
+    from crowdgrid.policies.lagrange import lagrange_settings
+
+    names = {}
+    for flag in (False, True):
+        cfg = tiny_config(algo="ppo").learners(
+            learner_class=FastPPOTorchLearner,
+            learner_config_dict=lagrange_settings({"truncation_as_terminal": flag}),
+        )
+        learner = cfg.build_learner(spaces=SingleAgentEnvRunner(config=cfg).get_spaces())
+        names[flag] = [type(c).__name__ for c in learner._learner_connector.connectors]
+    assert "TruncationsAsTerminal" not in names[False]
+    order = names[True]
+    assert order.index("TruncationsAsTerminal") < order.index("AddOneTsToEpisodesAndTruncate")
