@@ -265,6 +265,10 @@ class ORCARobot:
 class SocialForceRobot:
     """Social-force robot baseline (the paper's "SF" row): CrowdNav's SF with A = 2, B = 1, KI = 1.
 
+    Static obstacles of the env (``WorldView.obstacles``) repel it like the SF humans
+    (:func:`crowdgrid.agents.social_force.obstacle_acceleration`, one term per polygon); without obstacles
+    the command is the plain CrowdNav SF one.
+
     Args:
         A: interaction strength [m/s²].
         B: interaction range [m].
@@ -282,6 +286,21 @@ class SocialForceRobot:
         self.KI = float(KI)
         self.perception = _check_perception(perception)
         self._memory = HumanMemory()
+        self._obstacles: tuple[object, np.ndarray, np.ndarray] | None = None
+
+    def _obstacle_arrays(self, polygons) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """(edges, starts) of ``world.obstacles`` (cached per tuple object), or (None, None) if none."""
+        if not polygons:
+            return None, None
+        if self._obstacles is None or self._obstacles[0] is not polygons:
+            rows, bounds = [], [0]
+            for poly in polygons:
+                poly = np.asarray(poly, dtype=np.float64)
+                n = len(poly)
+                rows.extend((*poly[i], *poly[(i + 1) % n]) for i in range(n))
+                bounds.append(len(rows))
+            self._obstacles = (polygons, np.array(rows, np.float64), np.array(bounds, np.int64))
+        return self._obstacles[1], self._obstacles[2]
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the remembered humans (``perception="memory"``); otherwise stateless."""
@@ -298,6 +317,7 @@ class SocialForceRobot:
         v_pref[0, 0] = float(world.robot_v_pref)
         compute = np.zeros((1, n), dtype=bool)
         compute[0, 0] = True
+        edges, starts = self._obstacle_arrays(getattr(world, "obstacles", ()))
         out = social_force_step(
             position,
             velocity,
@@ -311,6 +331,8 @@ class SocialForceRobot:
             A=self.A,
             B=self.B,
             KI=self.KI,
+            obstacle_edges=edges,
+            obstacle_starts=starts,
         )
         return _clip(out[0, 0], float(world.robot_v_pref))
 

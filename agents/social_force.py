@@ -20,7 +20,20 @@ f_ab = −∇_{r_ab} V_ab (analytic gradient here); the field-of-view weight w =
 of the desired direction e_a (``crowd.md`` §6.2; HM95 uses 2φ = 200°, i.e. ±100°), c = 0.5 outside; and
 v ← v + Δt F, capped at 1.3 v₀ (v₀ = preferred speed). e_b is b's desired direction and v_b its current
 speed, as in the ``socialforce`` package (Kreiss) that CrowdNav wraps; Δt is the env step. Radii are not
-used (point pedestrians, as in HM95). Walls (the boundary potential U_aB) are not modelled.
+used (point pedestrians, as in HM95).
+
+Static obstacles (polygons; ``obstacle_edges`` / ``obstacle_starts`` as from
+``crowdgrid.envs.scenarios.obstacle_arrays``) add one repulsion per polygon, from its nearest point, to the
+force before the speed cap (:func:`obstacle_acceleration`):
+
+* ``"sf"`` — our extension of the CrowdNav model (which has none), its human–human term with the polygon
+  as a zero-radius neighbour: A exp((r_i − d_iP) / B) n_iP;
+* ``"sf_hm"`` — HM95's boundary potential U_iB = U₀ exp(−d_iP / R), force (U₀ / R) exp(−d_iP / R) n_iP with
+  U₀ = 10 m²/s², R = 0.2 m (HM95's values);
+
+d_iP the distance from i's centre to polygon P (negative inside it) and n_iP the unit vector from P's
+nearest point to i (pointing out of P also from inside; within 1 nm of the boundary, the nearest edge's
+outward normal).
 
 Group terms (``moussaid_group_acceleration``): M. Moussaïd, N. Perozo, S. Garnier, D. Helbing,
 G. Theraulaz, "The walking behaviour of pedestrian social groups and its impact on crowd dynamics",
@@ -44,7 +57,12 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["moussaid_group_acceleration", "social_force_group_step", "social_force_step"]
+__all__ = [
+    "moussaid_group_acceleration",
+    "obstacle_acceleration",
+    "social_force_group_step",
+    "social_force_step",
+]
 
 HM_TAU = 0.5
 """HM95 relaxation time τ [s]."""
@@ -58,6 +76,80 @@ HM_OUT_OF_VIEW = 0.5
 """HM weight c for others outside the field of view."""
 HM_SPEED_FACTOR = 1.3
 """HM speed cap as a multiple of the preferred speed."""
+HM_U0 = 10.0
+"""HM95 boundary (wall) potential strength U₀ [m²/s²]."""
+HM_R = 0.2
+"""HM95 boundary potential range R [m]."""
+
+
+@nb.njit(cache=True)
+def _obstacle_force(position, radius, compute, edges, starts, strength, length, use_radius, out):
+    """out[b, i] += strength · exp((r_i − d) / length) · n over polygons (r_i = 0 unless ``use_radius``)."""
+    n_env, n = position.shape[0], position.shape[1]
+    for b in range(n_env):
+        for i in range(n):
+            if not compute[b, i]:
+                continue
+            x = position[b, i, 0]
+            y = position[b, i, 1]
+            r = radius[b, i] if use_radius else 0.0
+            for p in range(starts.shape[0] - 1):
+                best = np.inf
+                bx = 0.0
+                by = 0.0
+                nxo = 0.0
+                nyo = 0.0
+                inside = False
+                for e in range(starts[p], starts[p + 1]):
+                    x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+                    ex, ey = x1 - x0, y1 - y0
+                    t = ((x - x0) * ex + (y - y0) * ey) / (ex * ex + ey * ey)
+                    t = min(max(t, 0.0), 1.0)
+                    cx, cy = x0 + t * ex, y0 + t * ey
+                    d = np.sqrt((x - cx) ** 2 + (y - cy) ** 2)
+                    if d < best:
+                        best = d
+                        bx, by = cx, cy
+                        el = np.sqrt(ex * ex + ey * ey)
+                        nxo, nyo = ey / el, -ex / el  # outward normal of a CCW polygon's edge
+                    if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * ex / ey:
+                        inside = not inside
+                if best > 1e-9:
+                    ux, uy = (x - bx) / best, (y - by) / best
+                    if inside:
+                        ux, uy = -ux, -uy
+                else:  # on the boundary (to rounding): the offset has no reliable direction
+                    ux, uy = nxo, nyo
+                d = -best if inside else best
+                f = strength * np.exp((r - d) / length)
+                out[b, i, 0] += f * ux
+                out[b, i, 1] += f * uy
+    return out
+
+
+def obstacle_acceleration(
+    position, radius, compute, obstacle_edges, obstacle_starts, *, model: str = "sf", A: float = 2.0,
+    B: float = 1.0,
+) -> np.ndarray:  # fmt: skip
+    """(B, N, 2) [m/s²] repulsion of static polygons on the ``compute`` rows (0 elsewhere); see the module
+    docstring. ``obstacle_edges`` (E, 4) [x0, y0, x1, y1] of CCW polygons, ``obstacle_starts`` (P + 1,)."""
+    position = np.ascontiguousarray(position, dtype=np.float64)
+    if position.ndim != 3 or position.shape[2] != 2:
+        raise ValueError(f"position must have shape (B, N, 2), got {position.shape}")
+    radius = _as(radius, np.float64, position.shape[:2], "radius")
+    compute = _as(compute, np.bool_, position.shape[:2], "compute")
+    edges = np.ascontiguousarray(obstacle_edges, dtype=np.float64).reshape(-1, 4)
+    starts = np.ascontiguousarray(obstacle_starts, dtype=np.int64)
+    if starts.ndim != 1 or starts.size < 1 or starts[0] != 0 or starts[-1] != edges.shape[0]:
+        raise ValueError(f"obstacle_starts must run 0..{edges.shape[0]} (polygon edge ranges), got {starts}")
+    if model == "sf":
+        strength, length, use_radius = float(A), float(B), True
+    elif model == "sf_hm":
+        strength, length, use_radius = HM_U0 / HM_R, HM_R, False
+    else:
+        raise ValueError(f"model must be 'sf' or 'sf_hm', got {model!r}")
+    out = np.zeros_like(position)
+    return _obstacle_force(position, radius, compute, edges, starts, strength, length, use_radius, out)
 
 
 @nb.njit(cache=True)
@@ -118,7 +210,9 @@ def _sf_crowdnav(position, velocity, radius, goal, v_pref, compute, perceived, d
 
 
 @nb.njit(cache=True)
-def _sf_helbing_molnar(position, velocity, goal, v_pref, compute, perceived, dt, out):
+def _sf_helbing_molnar(position, velocity, goal, v_pref, compute, perceived, dt, extra, out):
+    """HM95 step; ``extra`` (B, N, 2) [m/s²] is added to the force before the cap ((0, 0, 2): none)."""
+    use_extra = extra.shape[0] > 0
     n_env, n = position.shape[0], position.shape[1]
     cos_phi = np.cos(HM_HALF_ANGLE_DEG * np.pi / 180.0)
     inv_sigma = 1.0 / HM_SIGMA
@@ -170,6 +264,9 @@ def _sf_helbing_molnar(position, velocity, goal, v_pref, compute, perceived, dt,
                 w = 1.0 if (-(ex[a] * pfx + ey[a] * pfy)) > fnorm * cos_phi else HM_OUT_OF_VIEW
                 fx += w * pfx
                 fy += w * pfy
+            if use_extra:
+                fx += extra[b, a, 0]
+                fy += extra[b, a, 1]
             nx = vx + dt * fx
             ny = vy + dt * fy
             cap = HM_SPEED_FACTOR * v0
@@ -308,6 +405,8 @@ def social_force_step(
     A: float = 2.0,
     B: float = 1.0,
     KI: float = 1.0,
+    obstacle_edges=None,
+    obstacle_starts=None,
 ) -> np.ndarray:
     """New social-force velocities of all agents of B envs, synchronously from the state at t.
 
@@ -324,6 +423,7 @@ def social_force_step(
         A: ``"sf"`` interaction strength [m/s²].
         B: ``"sf"`` interaction range [m].
         KI: ``"sf"`` inverse relaxation time [1/s].
+        obstacle_edges, obstacle_starts: static polygons (:func:`obstacle_acceleration`); None: none.
 
     Returns:
         (B, N, 2) float64 new velocities [m/s]; ‖v‖ ≤ v_pref (``"sf"``) or ≤ 1.3 v_pref (``"sf_hm"``).
@@ -334,13 +434,19 @@ def social_force_step(
     """
     args = _prepare(position, velocity, radius, goal, v_pref, compute, perceived, dt)
     out = np.empty_like(args[0])
+    if model not in ("sf", "sf_hm"):
+        raise ValueError(f"model must be 'sf' or 'sf_hm', got {model!r}")
     if model == "sf":
         _check_sf_params(A, B, KI)
-        return _sf_crowdnav(*args, float(dt), float(A), float(B), float(KI), _NO_EXTRA, out)
-    if model == "sf_hm":
-        position, velocity, _radius, goal, v_pref, compute, perceived = args
-        return _sf_helbing_molnar(position, velocity, goal, v_pref, compute, perceived, float(dt), out)
-    raise ValueError(f"model must be 'sf' or 'sf_hm', got {model!r}")
+    extra = _NO_EXTRA
+    if obstacle_edges is not None and len(obstacle_edges):
+        extra = obstacle_acceleration(
+            args[0], args[2], args[5], obstacle_edges, obstacle_starts, model=model, A=A, B=B
+        )
+    if model == "sf":
+        return _sf_crowdnav(*args, float(dt), float(A), float(B), float(KI), extra, out)
+    position, velocity, _radius, goal, v_pref, compute, perceived = args
+    return _sf_helbing_molnar(position, velocity, goal, v_pref, compute, perceived, float(dt), extra, out)
 
 
 def moussaid_group_acceleration(
@@ -400,6 +506,8 @@ def social_force_group_step(
     A: float = 2.0,
     B: float = 1.0,
     KI: float = 1.0,
+    obstacle_edges=None,
+    obstacle_starts=None,
 ) -> np.ndarray:
     """``group_model="moussaid"``: the CrowdNav SF step plus dt × the Moussaïd group acceleration.
 
@@ -409,5 +517,7 @@ def social_force_group_step(
     args = _prepare(position, velocity, radius, goal, v_pref, compute, perceived, dt)
     _check_sf_params(A, B, KI)
     acc = moussaid_group_acceleration(args[0], args[1], group, args[5])
+    if obstacle_edges is not None and len(obstacle_edges):
+        acc += obstacle_acceleration(args[0], args[2], args[5], obstacle_edges, obstacle_starts, A=A, B=B)
     out = np.empty_like(args[0])
     return _sf_crowdnav(*args, float(dt), float(A), float(B), float(KI), acc, out)

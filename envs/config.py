@@ -132,9 +132,10 @@ class CrowdConfig:
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     """Static polygonal obstacles: a tuple of polygons, each a tuple of ≥ 3 (x, y) vertices [m] (lists are
     accepted). Validated (finite, no zero-length edge, non-zero area, simple) and stored counter-clockwise
-    (clockwise input is reversed). ORCA humans avoid them with RVO2 obstacle lines (needs
-    ``human_model="orca"``); robot contact (centre within r_r of an edge, or inside) is a collision; spawns,
-    goals and goal changes keep r + ``spawn_clearance`` away. Not in the observation (``world_view()`` has
+    (clockwise input is reversed). ORCA humans avoid them with RVO2 obstacle lines, social-force humans
+    feel one repulsion per polygon (``agents.social_force.obstacle_acceleration``); robot contact (centre
+    within r_r of an edge, or inside) is a collision; spawns, goals and goal changes keep
+    r + ``spawn_clearance`` away. Not in the observation (``world_view()`` has
     them). Default ``()``: none."""
 
     # --- time -----------------------------------------------------------------------------------------
@@ -280,8 +281,6 @@ class CrowdConfig:
             if isinstance(value, float) and not math.isfinite(value):
                 raise bad(f.name, "must be finite")
         object.__setattr__(self, "obstacles", _normalise_obstacles(self.obstacles))
-        if self.obstacles and self.human_model != "orca":
-            raise bad("obstacles", "need human_model='orca' (the social-force kernels have no obstacle term)")
         if not 0.0 <= self.density <= 1.0:
             raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
         if self.num_humans < 0:

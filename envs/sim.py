@@ -525,15 +525,18 @@ def human_velocities(
             position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute, perceived,
             ~rushing, group,
         )  # fmt: skip
+    edges, starts = obstacle_arrays(config)
     if config.groups and config.group_model == "moussaid":
         from crowdgrid.agents.social_force import social_force_group_step
 
         return social_force_group_step(
-            position, velocity, radius, goal, v_pref, compute, perceived, group, dt=config.dt
-        )
+            position, velocity, radius, goal, v_pref, compute, perceived, group, dt=config.dt,
+            obstacle_edges=edges, obstacle_starts=starts,
+        )  # fmt: skip
     return _kernel("sf")(
-        position, velocity, radius, goal, v_pref, compute, perceived, dt=config.dt, model=config.human_model
-    )
+        position, velocity, radius, goal, v_pref, compute, perceived, dt=config.dt, model=config.human_model,
+        obstacle_edges=edges, obstacle_starts=starts,
+    )  # fmt: skip
 
 
 def _state_velocities(state: CrowdState) -> np.ndarray:

@@ -37,3 +37,12 @@ def test_orca_robot_never_hits_a_static_obstacle():
     events = _events("orca", 12)
     assert events.get("collision", 0) == 0, events
     assert events.get("success", 0) >= 9, events
+
+
+def test_sf_robot_is_repelled_by_static_obstacles():
+    # The SF robot feels each polygon (social_force.obstacle_acceleration). Without it the robot walked into
+    # the pillars in 19 of 30 seeded episodes (session-4 measurement); with it, 30 episodes gave 21 successes,
+    # 9 time-outs (stuck in front of a pillar: SF has no planning) and no collision. 12 episodes here.
+    events = _events("sf", 12)
+    assert events.get("collision", 0) == 0, events
+    assert events.get("success", 0) >= 6, events

@@ -44,9 +44,18 @@ def test_invalid_polygons_raise_naming_the_field(polygons, needle):
     assert needle in str(err.value)
 
 
-def test_social_force_humans_with_obstacles_are_rejected():
-    with pytest.raises(ValueError, match="CrowdConfig.obstacles"):
-        CrowdConfig.preset("social_force", obstacles=(SQUARE,))
+@pytest.mark.parametrize("human_model", ["sf", "sf_hm"])
+def test_social_force_humans_run_with_obstacles(human_model):
+    # SF humans feel the obstacles (agents.social_force.obstacle_acceleration; overlap rates are tested in
+    # tests/agents/test_social_force_obstacles.py); the env runs and stays finite
+    cfg = CrowdConfig.preset("social_force", obstacles=(SQUARE,), human_model=human_model)
+    env = crowd_nav_v0.parallel_env(config=cfg)
+    obs, _ = env.reset(seed=0)
+    for _ in range(120):
+        if not env.agents:
+            obs, _ = env.reset()
+        obs, *_ = env.step({"robot_0": np.array([0.4, 0.1])})
+        assert all(np.isfinite(v).all() for v in obs["robot_0"].values())
 
 
 def test_clockwise_input_is_stored_counter_clockwise_and_lists_are_accepted():
