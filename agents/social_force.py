@@ -57,6 +57,8 @@ import math
 import numba as nb
 import numpy as np
 
+from crowdgrid.agents.geometry import nearest_on_polygon
+
 __all__ = [
     "moussaid_group_acceleration",
     "obstacle_acceleration",
@@ -94,26 +96,7 @@ def _obstacle_force(position, radius, compute, edges, starts, strength, length, 
             y = position[b, i, 1]
             r = radius[b, i] if use_radius else 0.0
             for p in range(starts.shape[0] - 1):
-                best = np.inf
-                bx = 0.0
-                by = 0.0
-                nxo = 0.0
-                nyo = 0.0
-                inside = False
-                for e in range(starts[p], starts[p + 1]):
-                    x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
-                    ex, ey = x1 - x0, y1 - y0
-                    t = ((x - x0) * ex + (y - y0) * ey) / (ex * ex + ey * ey)
-                    t = min(max(t, 0.0), 1.0)
-                    cx, cy = x0 + t * ex, y0 + t * ey
-                    d = np.sqrt((x - cx) ** 2 + (y - cy) ** 2)
-                    if d < best:
-                        best = d
-                        bx, by = cx, cy
-                        el = np.sqrt(ex * ex + ey * ey)
-                        nxo, nyo = ey / el, -ex / el  # outward normal of a CCW polygon's edge
-                    if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * ex / ey:
-                        inside = not inside
+                best, bx, by, nxo, nyo, inside = nearest_on_polygon(x, y, edges, starts[p], starts[p + 1])
                 if best > 1e-9:
                     ux, uy = (x - bx) / best, (y - by) / best
                     if inside:

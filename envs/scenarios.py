@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
+from crowdgrid.agents.geometry import nearest_on_polygon
 from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
 from crowdgrid.envs.state import CrowdState
@@ -166,19 +167,9 @@ def obstacle_distance(x, y, edges, starts):  # pragma: no cover
     best = np.inf
     inside = False
     for p in range(starts.shape[0] - 1):
-        crossings = False
-        for e in range(starts[p], starts[p + 1]):
-            x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
-            ex, ey = x1 - x0, y1 - y0
-            t = ((x - x0) * ex + (y - y0) * ey) / (ex * ex + ey * ey)
-            t = min(max(t, 0.0), 1.0)
-            dx, dy = x - (x0 + t * ex), y - (y0 + t * ey)
-            d = math.sqrt(dx * dx + dy * dy)
-            if d < best:
-                best = d
-            if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * ex / ey:
-                crossings = not crossings
-        inside = inside or crossings
+        d, _cx, _cy, _nx, _ny, within = nearest_on_polygon(x, y, edges, starts[p], starts[p + 1])
+        best = min(best, d)
+        inside = inside or within
     return -best if inside else best
 
 
