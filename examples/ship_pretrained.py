@@ -22,13 +22,20 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["ours", "rl_no_aci"])
     parser.add_argument("--suffix", default="-cv")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--names", nargs="+", default=None,
+        help="ship each run as this name instead of <preset><suffix> (one per --presets entry), e.g. the "
+        "variant run rl_no_aci-trunc as rl_no_aci-cv",
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.names is not None and len(args.names) != len(args.presets):
+        parser.error(f"--names needs one name per preset ({len(args.presets)}), got {len(args.names)}")
 
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
     from crowdgrid.policies.presets import load_preset
     from crowdgrid.policies.pretrained import ship
 
-    for name in args.presets:
+    for i, name in enumerate(args.presets):
         run = Path(args.runs) / name
         rows = list(csv.DictReader((run / "metrics.csv").open()))
         last = rows[-1]
@@ -36,7 +43,9 @@ def main() -> None:
         command = (run / "command.txt").read_text().strip()
         meta = {
             "preset": name,
-            "algo": CROWD_ALGOS.get(name, "ppo"),
+            "algo": CROWD_ALGOS.get(
+                name, CROWD_ALGOS.get(preset.name, "ppo" if not preset.lagrange else "ppo-lag")
+            ),
             "seed": args.seed,
             "env_id": "crowdgrid/CrowdNav-v0",
             "env_config": dict(preset.env_config),
@@ -48,7 +57,7 @@ def main() -> None:
             "lambda": float(last["lambda"]) if last["lambda"] not in ("", "nan") else None,
             "command": command,
         }
-        dst = ship(run / "module", name + args.suffix, meta)
+        dst = ship(run / "module", args.names[i] if args.names else name + args.suffix, meta)
         print(f"{dst}: {meta['timesteps']} steps, success {meta['train_success']:.3f}")
 
 
