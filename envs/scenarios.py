@@ -32,6 +32,8 @@ from crowdgrid.envs.state import CrowdState
 __all__ = ["OBSTACLE_LAYOUTS", "change_goals", "obstacle_arrays", "obstacle_distance", "reset_env", "respawn"]
 
 _MAX_TRIES = 2000
+_GROUP_RESETS = 20
+"""Partitions tried by a groups reset before it gives up (``reset_env``)."""
 
 OBSTACLE_LAYOUTS: dict[str, tuple[tuple[tuple[float, float], ...], ...]] = {
     # three 1 m × 1 m pillars and a 2 m wall segment around the centre of the crossing circle, where the
@@ -530,16 +532,31 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
     placed = np.zeros(N + 1, bool)
     placed[N] = True
     if cfg.groups and N > 0:
-        sizes = partition_groups(N, rng)
-        start = 0
-        for g, s in enumerate(sizes):
-            state.group[b, start : start + s] = g
-            start += s
-        for g in range(len(sizes)):
-            if not _spawn_group(state, b, g, rng, placed):
-                raise ValueError("CrowdConfig.num_humans is too large to place the groups on the circle")
-            placed[_group_members(state, b, g)] = True
-        return
+        # A partition can leave no room on the circle for its last groups (rare: 20 humans in lines of up
+        # to 4); then redraw the partition and the humans (the robot stays). The first attempt's draws are
+        # the only ones whenever it succeeds, so such episodes are unchanged.
+        for _attempt in range(_GROUP_RESETS):
+            sizes = partition_groups(N, rng)
+            start = 0
+            for g, s in enumerate(sizes):
+                state.group[b, start : start + s] = g
+                start += s
+            for g in range(len(sizes)):
+                if not _spawn_group(state, b, g, rng, placed):
+                    break
+                placed[_group_members(state, b, g)] = True
+            else:
+                return
+            state.group[b] = -1
+            state.formation_offset[b] = 0.0
+            state.position[b, :N] = 0.0
+            state.goal[b, :N] = 0.0
+            state.velocity[b, :N] = 0.0
+            placed[:N] = False
+        raise ValueError(
+            "CrowdConfig.num_humans is too large to place the groups on the circle "
+            f"({_GROUP_RESETS} partitions tried)"
+        )
     if cfg.layout == "circle":
         ok = _circle_spawn_all(
             rng_arg(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],

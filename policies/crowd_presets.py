@@ -39,6 +39,16 @@ grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
 * PPO-Lagrangian: the seed's d = 0.4 per episode, λ₀ = 0.1, Adam on λ with lr 1.6e-3, J_c over the last
   32 episodes, cost critic with its own Adam at half the policy lr;
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
+
+**The seed's training choices as overrides** (session 4; not the defaults, so that the commands recorded with
+the shipped checkpoints still reproduce them): ``truncation_as_terminal=True`` (no bootstrap at the 200-step
+time-out, as the seed), ``vf_loss_coeff=0.25`` (the seed's 0.5 · 0.5 · MSE; RLlib's coefficient multiplies
+the squared error) and ``model_config["learn_log_std"]=False`` (std fixed at 1)::
+
+    python examples/train_crowd.py --presets rl_no_aci --override truncation_as_terminal=true \
+        --override vf_loss_coeff=0.25 --override model.learn_log_std=false --tag seed
+
+From scratch (seed 0) this learned about twice as fast as the defaults (README, *Session 4*).
 """
 
 from __future__ import annotations

@@ -194,3 +194,31 @@ def test_numba_circle_reset_matches_the_python_reference():
     for f in ("position", "goal", "radius", "v_pref", "neighbor_dist", "max_speed", "velocity"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
     assert r1.random() == r2.random()
+
+
+def test_groups_reset_redraws_a_partition_that_does_not_fit():
+    # Rarely (2 of 20,000 consecutive resets of one generator) a partition of the 20 humans leaves no room
+    # on the circle for its last group; that used to raise ValueError mid-training. The reset now redraws the
+    # partition and the humans. Seed 4's generator hits such a reset at index 2949 (found by search).
+    from gymnasium.utils import seeding
+
+    from crowdgrid.envs.env import make_config
+
+    cfg = make_config(None, scenario="groups")
+    state = sim.make_state(cfg, 1)
+    rng = seeding.np_random(4)[0]
+    calls = []
+    partition = sc.partition_groups
+    for _ in range(2950):
+        calls.clear()
+        sc.partition_groups = lambda n, r: calls.append(1) or partition(n, r)
+        try:
+            sc.reset_env(state, 0, rng)
+        finally:
+            sc.partition_groups = partition
+    assert len(calls) == 2  # the last reset needed a second partition
+    N = cfg.num_humans
+    assert (state.group[0, :N] >= 0).all() and np.isfinite(state.position).all()
+    pos = state.position[0, : N + 1]
+    gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - state.radius[0, :, None] - state.radius[0, None]
+    assert (gap[~np.eye(N + 1, dtype=bool)] > 0).all()  # nobody overlaps after the redraw
