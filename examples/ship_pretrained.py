@@ -32,7 +32,7 @@ def main() -> None:
         parser.error(f"--names needs one name per preset ({len(args.presets)}), got {len(args.names)}")
 
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
-    from crowdgrid.policies.presets import load_preset
+    from crowdgrid.policies.presets import PRESETS, get_preset, load_preset
     from crowdgrid.policies.pretrained import ship
 
     for i, name in enumerate(args.presets):
@@ -41,11 +41,17 @@ def main() -> None:
         last = rows[-1]
         preset = load_preset(run / "preset.yaml")
         command = (run / "command.txt").read_text().strip()
+        # a variant run <preset>-<tag> (train_crowd --tag) records its base preset and what it changed
+        base_name = max((p for p in PRESETS if name == p or name.startswith(p + "-")), key=len, default=name)
+        changed = {}
+        if base_name != name:
+            base = get_preset(base_name).to_dict()
+            changed = {k: v for k, v in preset.to_dict().items() if k != "name" and base.get(k) != v}
         meta = {
-            "preset": name,
-            "algo": CROWD_ALGOS.get(
-                name, CROWD_ALGOS.get(preset.name, "ppo" if not preset.lagrange else "ppo-lag")
-            ),
+            "preset": base_name,
+            "run": name,
+            "preset_overrides": changed,
+            "algo": CROWD_ALGOS.get(base_name, "ppo" if not preset.lagrange else "ppo-lag"),
             "seed": args.seed,
             "env_id": "crowdgrid/CrowdNav-v0",
             "env_config": dict(preset.env_config),
