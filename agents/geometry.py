@@ -9,8 +9,20 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 
-__all__ = ["nearest_on_polygon"]
+__all__ = ["nearest_on_polygon", "polygon_edges"]
+
+
+def polygon_edges(polygons) -> tuple[np.ndarray, np.ndarray]:
+    """``edges`` (E, 4) float64 [x0, y0, x1, y1] and ``starts`` (P + 1,) int64 of a sequence of polygons,
+    each a sequence of ≥ 3 (x, y) vertices (order kept: pass CCW polygons)."""
+    rows, bounds = [], [0]
+    for poly in polygons:
+        n = len(poly)
+        rows.extend((*poly[i], *poly[(i + 1) % n]) for i in range(n))
+        bounds.append(len(rows))
+    return np.array(rows, np.float64).reshape(-1, 4), np.array(bounds, np.int64)
 
 
 @nb.njit(cache=True)

@@ -33,6 +33,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from crowdgrid.agents.geometry import polygon_edges
 from crowdgrid.agents.orca import orca_step
 from crowdgrid.agents.protocols import RobotPlanner, WorldView
 from crowdgrid.agents.social_force import social_force_step
@@ -293,13 +294,7 @@ class SocialForceRobot:
         if not polygons:
             return None, None
         if self._obstacles is None or self._obstacles[0] is not polygons:
-            rows, bounds = [], [0]
-            for poly in polygons:
-                poly = np.asarray(poly, dtype=np.float64)
-                n = len(poly)
-                rows.extend((*poly[i], *poly[(i + 1) % n]) for i in range(n))
-                bounds.append(len(rows))
-            self._obstacles = (polygons, np.array(rows, np.float64), np.array(bounds, np.int64))
+            self._obstacles = (polygons, *polygon_edges(polygons))
         return self._obstacles[1], self._obstacles[2]
 
     def reset(self, seed: int | None = None) -> None:

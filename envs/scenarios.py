@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from crowdgrid.agents.geometry import nearest_on_polygon
+from crowdgrid.agents.geometry import nearest_on_polygon, polygon_edges
 from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
 from crowdgrid.envs.state import CrowdState
@@ -150,12 +150,7 @@ def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
     if not config.obstacles:
         edges, starts = _NO_EDGES, _NO_STARTS
     else:
-        rows, bounds = [], [0]
-        for poly in config.obstacles:
-            n = len(poly)
-            rows.extend((*poly[i], *poly[(i + 1) % n]) for i in range(n))
-            bounds.append(len(rows))
-        edges, starts = np.array(rows, np.float64), np.array(bounds, np.int64)
+        edges, starts = polygon_edges(config.obstacles)
     if len(_OBSTACLE_ARRAYS) > 64:
         _OBSTACLE_ARRAYS.clear()
     _OBSTACLE_ARRAYS[id(config)] = (config, edges, starts)

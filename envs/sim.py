@@ -134,9 +134,6 @@ def _orca_kernel_args(config: CrowdConfig) -> tuple | None:
 
 
 ORCA_PRANGE = os.environ.get("CROWDGRID_SIM_PRANGE", "0") == "1"
-TAIL_FUSED = True
-"""Run step 7 (+ the flat observation) of steps without resets or respawns in one Numba call
-(``_sense_cost_fill``); False takes the call-by-call path (same results; tests compare the two)."""
 """Whether :func:`step` may use the ``prange`` ORCA kernel (from ``agents.orca.PARALLEL_MIN_BATCH`` envs on).
 
 Off by default: the env steps every batch with the serial kernel. On the shared 2-core machine (Numba's
@@ -146,6 +143,9 @@ with ``NUMBA_THREADING_LAYER=workqueue`` the two were level. RLlib env runners a
 threads inside each env only oversubscribe. Set ``CROWDGRID_SIM_PRANGE=1`` (read at import) or assign this
 attribute to opt in on an idle multi-core machine.
 """
+TAIL_FUSED = True
+"""Run step 7 (+ the flat observation) of steps without resets or respawns in one Numba call
+(``_sense_cost_fill``); False takes the call-by-call path (same results; tests compare the two)."""
 
 
 def _orca_call(config: CrowdConfig):

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import datetime as dt
 import math
 import os
@@ -71,8 +72,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument(
         "--tag", default=None,
-        help="run name suffix: runs are <output>/<preset>-<tag> (needed with --set/--lagrange); --init-from "
-        "reads <init-from>/<preset>-<tag>, else <init-from>/<preset>",
+        help="run name suffix: runs are <output>/<preset>-<tag> (needed with --set/--lagrange/--override); "
+        "--init-from reads <init-from>/<preset>-<tag>, else <init-from>/<preset>",
     )  # fmt: skip
     parser.add_argument(
         "--init-from", default=None,
@@ -89,7 +90,7 @@ def main() -> None:
 
     from crowdgrid.policies.cli import _env_overrides
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
-    from crowdgrid.policies.presets import get_preset, save_preset
+    from crowdgrid.policies.presets import Preset, get_preset, save_preset
     from crowdgrid.policies.train import (
         METRIC_COLUMNS,
         build_config,
@@ -108,10 +109,6 @@ def main() -> None:
     model_overrides = {k[len("model.") :]: v for k, v in overrides.items() if k.startswith("model.")}
     field_overrides = {k: v for k, v in overrides.items() if not k.startswith("model.")}
     bad = set(field_overrides) & {"name", "env_config", "lagrange", "model_config", "family", "module"}
-    import dataclasses
-
-    from crowdgrid.policies.presets import Preset
-
     unknown = set(field_overrides) - {f.name for f in dataclasses.fields(Preset)}
     if bad or unknown:
         parser.error(

@@ -48,7 +48,8 @@ the squared error) and ``model_config["learn_log_std"]=False`` (std fixed at 1):
     python examples/train_crowd.py --presets rl_no_aci --override truncation_as_terminal=true \
         --override vf_loss_coeff=0.25 --override model.learn_log_std=false --tag seed
 
-From scratch (seed 0) this learned about twice as fast as the defaults (README, *Session 4*).
+From scratch (seed 0, one run) this learned faster than the defaults: greedy success 32.6 vs 8.6 % in
+distribution at the same 4.54 M steps (README, *Session 4*).
 """
 
 from __future__ import annotations

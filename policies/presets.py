@@ -73,10 +73,10 @@ class Preset:
     grad_clip: float | None = 0.5
     """Global gradient-norm clip (``None``: none)."""
     use_kl_loss: bool = False
+    """Add PPO's adaptive KL penalty."""
     truncation_as_terminal: bool = False
     """Treat env truncations (time-outs) as terminal in the reward and cost GAE (no bootstrap), as the crowd
     seed does; default False: truncations bootstrap (``ppo_lag.TruncationsAsTerminal``)."""
-    """Add PPO's adaptive KL penalty."""
     lagrange: dict[str, Any] = field(default_factory=dict)
     """``learner_config_dict`` overrides for PPO-Lagrangian (keys of
     :data:`crowdgrid.policies.ppo_lag.LAGRANGE_DEFAULTS`); ignored with ``--algo ppo``."""
