@@ -18,6 +18,11 @@ training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a
 Usage::
 
     python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 1]
+    python bench/crowd_train_throughput.py --num-envs 64 --num-learners 0 2   # driver learner vs 2 DDP learners
+
+``--num-learners 2`` runs the learning side data-parallel in two learner processes of one CPU each (torch DDP
+over gloo, each on half of every 240-step minibatch); on this 2-core machine it was slower than the single
+learner in the driver (session 5: B = 64 learning 886 vs 1,402 steps/s, back to back).
 
 Keep ``--threads 1`` (the presets' ``torch_threads``) on a shared machine: with 2 intra-op threads and another
 process on one of the 2 cores, the B = 64 iteration ran 20x slower (OpenMP threads spin at every parallel
@@ -36,7 +41,13 @@ SEED_STEPS_PER_S = 488.0
 
 
 def measure(
-    preset_name: str, algo: str, num_envs: int, iters: int, vectorize: str, epochs: int | None
+    preset_name: str,
+    algo: str,
+    num_envs: int,
+    iters: int,
+    vectorize: str,
+    epochs: int | None,
+    num_learners: int = 0,
 ) -> dict:
     from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
 
@@ -54,6 +65,12 @@ def measure(
         num_epochs=epochs or base.num_epochs,
     )
     config = build_config("crowdgrid/CrowdNav-v0", algo, preset, seed=0)
+    minibatch = preset.minibatch_size
+    if num_learners > 1:  # data-parallel (DDP) learners, one CPU each; the same global minibatch
+        minibatch = preset.minibatch_size // num_learners
+        config = config.learners(num_learners=num_learners, num_cpus_per_learner=1).training(
+            train_batch_size_per_learner=batch // num_learners, minibatch_size=minibatch
+        )
     if vectorize != "vector_entry_point":
         config = config.env_runners(gym_env_vectorize_mode=vectorize)
     algorithm = config.build_algo()
@@ -78,7 +95,7 @@ def measure(
                 episodes=episodes,
                 timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: (i + 1) * batch, EPISODE_COST: None},
                 num_epochs=preset.num_epochs,
-                minibatch_size=preset.minibatch_size,
+                minibatch_size=minibatch,
             )
             t2 = time.perf_counter()
             if i == 0:
@@ -96,6 +113,7 @@ def measure(
         "batch": batch,
         "epochs": preset.num_epochs,
         "minibatch": preset.minibatch_size,
+        "learners": num_learners,
     }
 
 
@@ -112,6 +130,11 @@ def main() -> None:
     parser.add_argument(
         "--peer-sync", action="store_true", help="also run Gymnasium SyncVectorEnv (B=8 only)"
     )
+    parser.add_argument(
+        "--num-learners", type=int, nargs="+", default=[0],
+        help="learner setups to compare: 0 = learner in the driver (presets), N > 1 = N DDP learner "
+        "processes of 1 CPU, minibatch split N ways (same global minibatch)",
+    )  # fmt: skip
     args = parser.parse_args()
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 
@@ -131,11 +154,15 @@ def main() -> None:
         f"{'setting':34s} {'batch':>6s} {'ep':>3s} {'sample st/s':>12s} {'learn st/s':>11s} "
         f"{'total st/s':>11s} {'train() st/s':>13s} {'vs seed':>8s}"
     )
-    rows = [(f"batched VectorEnv B={b}", "vector_entry_point", b) for b in args.num_envs]
+    rows = [
+        (f"batched VectorEnv B={b}" + (f", {n} DDP learners" if n > 1 else ""), "vector_entry_point", b, n)
+        for b in args.num_envs
+        for n in args.num_learners
+    ]
     if args.peer_sync:
-        rows.append(("gymnasium SyncVectorEnv B=8 (peer)", "sync", 8))
-    for label, mode, b in rows:
-        r = measure(args.preset, algo, b, args.iters, mode, args.epochs)
+        rows.append(("gymnasium SyncVectorEnv B=8 (peer)", "sync", 8, 0))
+    for label, mode, b, n in rows:
+        r = measure(args.preset, algo, b, args.iters, mode, args.epochs, n)
         print(
             f"{label:34s} {r['batch']:6d} {r['epochs']:3d} {r['sample']:12,.0f} {r['learn']:11,.0f} "
             f"{r['total']:11,.0f} {r['train']:13,.0f} {r['train'] / SEED_STEPS_PER_S:7.2f}x",
