@@ -167,7 +167,7 @@ def plot_curves(run_root: Path, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(
-        "crowdgrid/CrowdNav-v0, seed 0 (RLlib running means: return over 100 episodes, success, cost over 32)"
+        "crowdgrid/CrowdNav-v0 (RLlib running means: return over 100 episodes, success, cost over 32)"
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -32,24 +32,23 @@ grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
   number of samples, is what two CPU cores limit;
 * a smaller module than the class defaults for the same reason (embeddings 32, GRU 64, heads 64: 54,404
   parameters with radii, 9,409 of them the cost critic);
-* entropy 0, value coefficient 0.5, grad norm 0.5, γ 0.99, GAE λ 0.95 as in the seed; RLlib's value-error
-  clip is lifted (``vf_clip_param`` 1e4: returns reach ~30 and RLlib clips the *squared* error);
-* the Gaussian log-std is learned (initial std 1) instead of fixed at 1 — with 10× fewer steps than the seed
-  the policy has to sharpen sooner; set ``model_config["learn_log_std"]=False`` for the seed's choice;
+* entropy 0, grad norm 0.5, γ 0.99, GAE λ 0.95 as in the seed; value coefficient 0.25 (the seed's
+  0.5 · 0.5 · MSE: RLlib's ``vf_loss_coeff`` multiplies the squared error); RLlib's value-error clip is lifted
+  (``vf_clip_param`` 1e4: returns reach ~30 and RLlib clips the *squared* error);
+* time-outs are terminal as in the seed (``truncation_as_terminal=True``: no reward or cost bootstrap at the
+  200-step truncation; fragment cuts still bootstrap);
+* the Gaussian std is fixed at 1 as in the seed (``model_config["learn_log_std"]=False``; ``True`` learns it);
 * PPO-Lagrangian: the seed's d = 0.4 per episode, λ₀ = 0.1, Adam on λ with lr 1.6e-3, J_c over the last
   32 episodes, cost critic with its own Adam at half the policy lr;
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
 
-**The seed's training choices as overrides** (session 4; not the defaults, so that the commands recorded with
-the shipped checkpoints still reproduce them): ``truncation_as_terminal=True`` (no bootstrap at the 200-step
-time-out, as the seed), ``vf_loss_coeff=0.25`` (the seed's 0.5 · 0.5 · MSE; RLlib's coefficient multiplies
-the squared error) and ``model_config["learn_log_std"]=False`` (std fixed at 1)::
-
-    python examples/train_crowd.py --presets rl_no_aci --override truncation_as_terminal=true \
-        --override vf_loss_coeff=0.25 --override model.learn_log_std=false --tag seed
-
-From scratch (seed 0, one run) this learned faster than the defaults: greedy success 32.6 vs 8.6 % in
-distribution at the same 4.54 M steps (README, *Session 4*).
+**The last three are the seed's training choices and the defaults since session 5.** Until then the presets
+bootstrapped time-outs, used ``vf_loss_coeff=0.5`` and learned the log-std ("with 10× fewer steps the policy
+has to sharpen sooner"). From scratch, ``rl_no_aci`` with the seed's three choices reached greedy success
+32.6 % in distribution at 4.54 M steps against 8.6 % with the old ones (seed 0), and a second seed confirmed
+the direction (README, *Session 5*). To reproduce a run made with the old defaults (``pretrained:ours-cv``),
+add ``--override truncation_as_terminal=false --override vf_loss_coeff=0.5 --override
+model.learn_log_std=true --tag <name>`` to its recorded command.
 """
 
 from __future__ import annotations
@@ -114,7 +113,7 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         family="crowd",
         env_config={"predictor": predictor, "uncertainty": "dtaci", "obs_mode": "dict"},
         module=CROWD_MODULE,
-        model_config={"use_radii": radii, "max_seq_len": FRAGMENT + 1, "learn_log_std": True, **SMALL_MODULE},
+        model_config={"use_radii": radii, "max_seq_len": FRAGMENT + 1, "learn_log_std": False, **SMALL_MODULE},
         num_env_runners=0,
         num_envs_per_env_runner=NUM_ENVS,
         train_batch_size=NUM_ENVS * FRAGMENT,
@@ -125,9 +124,10 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         lambda_=0.95,
         clip_param=0.1,
         entropy_coeff=0.0,
-        vf_loss_coeff=0.5,
+        vf_loss_coeff=0.25,
         vf_clip_param=1e4,
         grad_clip=0.5,
+        truncation_as_terminal=True,
         lagrange=dict(SEED_LAGRANGE) if algo == "ppo-lag" else {},
         stop_timesteps=2_000_000,
         checkpoint_every=100,
