@@ -18,7 +18,7 @@ training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a
 Usage::
 
     python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 1]
-    python bench/crowd_train_throughput.py --num-envs 64 --num-learners 0 2   # driver learner vs 2 DDP learners
+    python bench/crowd_train_throughput.py --num-envs 64 --num-learners 0 2   # driver vs 2 DDP learners
 
 ``--num-learners 2`` runs the learning side data-parallel in two learner processes of one CPU each (torch DDP
 over gloo, each on half of every 240-step minibatch); on this 2-core machine it was slower than the single

@@ -113,7 +113,12 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         family="crowd",
         env_config={"predictor": predictor, "uncertainty": "dtaci", "obs_mode": "dict"},
         module=CROWD_MODULE,
-        model_config={"use_radii": radii, "max_seq_len": FRAGMENT + 1, "learn_log_std": False, **SMALL_MODULE},
+        model_config={
+            "use_radii": radii,
+            "max_seq_len": FRAGMENT + 1,
+            "learn_log_std": False,
+            **SMALL_MODULE,
+        },
         num_env_runners=0,
         num_envs_per_env_runner=NUM_ENVS,
         train_batch_size=NUM_ENVS * FRAGMENT,
