@@ -139,8 +139,21 @@ def batched_records(
     return records
 
 
-def plot_curves(run_root: Path, path: Path) -> Path | None:
-    """2×2 learning curves (return, success, cost, λ vs env steps) of every ``<run_root>/*/metrics.csv``."""
+def _moving_mean(ys: list[float], window: int) -> list[float]:
+    """Trailing mean over the last ``window`` finite values (NaN until the first one)."""
+    out, buf = [], []
+    for y in ys:
+        if math.isfinite(y):
+            buf.append(y)
+            if len(buf) > window:
+                buf.pop(0)
+        out.append(sum(buf) / len(buf) if buf else math.nan)
+    return out
+
+
+def plot_curves(run_root: Path, path: Path, window: int = 50) -> Path | None:
+    """2×2 learning curves (return, success, cost, λ vs env steps) of every ``<run_root>/*/metrics.csv``,
+    each a trailing mean over ``window`` training iterations."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -158,7 +171,7 @@ def plot_curves(run_root: Path, path: Path) -> Path | None:
         for ax, (key, title) in zip(axes.flat, panels):
             ys = [float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows]
             if any(math.isfinite(y) for y in ys):
-                ax.plot(steps, ys, label=csv_path.parent.name)
+                ax.plot(steps, _moving_mean(ys, window), label=csv_path.parent.name)
             ax.set_title(title)
     axes[1, 0].axhline(0.4, color="k", ls="--", lw=0.8, label="cost limit 0.4")
     for ax in axes[1]:
@@ -167,7 +180,8 @@ def plot_curves(run_root: Path, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(
-        "crowdgrid/CrowdNav-v0 (RLlib running means: return over 100 episodes, success, cost over 32)"
+        f"crowdgrid/CrowdNav-v0 training curves (RLlib running means per iteration, "
+        f"then a {window}-iteration trailing mean)"
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -47,3 +47,25 @@ def test_ppo_lag_example_tiny(tmp_path):
     )
     assert "PPO-Lag cost" in out and "| ppo-lag |" in out
     assert (tmp_path / "lag" / "cost_curves.png").exists()
+
+
+def test_evaluate_crowd_curves_are_trailing_means(tmp_path):
+    """The learning-curve PNG smooths each metric with a NaN-skipping trailing mean and draws every run."""
+    import importlib.util
+    import math
+
+    spec = importlib.util.spec_from_file_location("evaluate_crowd", ROOT / "examples" / "evaluate_crowd.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod._moving_mean([1.0, 3.0, 5.0, 7.0], 2) == [1.0, 2.0, 4.0, 6.0]
+    out = mod._moving_mean([math.nan, 2.0, math.nan, 4.0], 3)
+    assert math.isnan(out[0]) and out[1:] == [2.0, 2.0, 3.0]
+    for name in ("a", "b"):
+        run = tmp_path / "runs" / name
+        run.mkdir(parents=True)
+        rows = ["timesteps,return_mean,success,cost,lambda"]
+        rows += [f"{100 * i},{i},{0.01 * i},{3 - 0.01 * i},nan" for i in range(1, 60)]
+        (run / "metrics.csv").write_text("\n".join(rows) + "\n")
+    png = mod.plot_curves(tmp_path / "runs", tmp_path / "curves.png", window=10)
+    assert png is not None and png.stat().st_size > 10_000
+    assert mod.plot_curves(tmp_path / "empty", tmp_path / "none.png") is None
