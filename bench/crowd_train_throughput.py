@@ -113,7 +113,6 @@ def measure(
         "batch": batch,
         "epochs": preset.num_epochs,
         "minibatch": preset.minibatch_size,
-        "learners": num_learners,
     }
 
 

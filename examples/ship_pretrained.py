@@ -6,14 +6,37 @@ Usage::
 
 Each ``<runs>/<preset>/module`` becomes ``pretrained/<preset><suffix>/`` with an ``info.json`` recording the
 preset, algorithm, seed, env steps trained (last row of ``metrics.csv``), the env configuration the policy
-expects and the training command (``command.txt``).
+expects and the training command (``command.txt``), and the whole training curve as a compact
+``metrics.csv`` (:data:`SHIPPED_COLUMNS`, 4 significant digits).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 from pathlib import Path
+
+SHIPPED_COLUMNS = (
+    "iteration", "timesteps", "episodes", "return_mean", "episode_len_mean", "success", "cost", "lambda",
+    "entropy", "steps_per_s",
+)  # fmt: skip
+"""The columns of a run's ``metrics.csv`` kept in a shipped checkpoint."""
+
+
+def write_compact_metrics(rows: list[dict[str, str]], path: Path) -> None:
+    """Write ``rows`` (a run's ``metrics.csv``) as :data:`SHIPPED_COLUMNS`: counts as integers, the rest
+    ``%.4g``."""
+    counts = {"iteration", "timesteps", "episodes"}
+
+    def cell(key: str, value: str) -> str:
+        x = float(value) if value else math.nan
+        return str(int(x)) if key in counts else ("nan" if math.isnan(x) else f"{x:.4g}")
+
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(SHIPPED_COLUMNS)
+        writer.writerows([cell(k, r[k]) for k in SHIPPED_COLUMNS] for r in rows)
 
 
 def main() -> None:
@@ -64,6 +87,7 @@ def main() -> None:
             "command": command,
         }
         dst = ship(run / "module", args.names[i] if args.names else name + args.suffix, meta)
+        write_compact_metrics(rows, dst / "metrics.csv")
         print(f"{dst}: {meta['timesteps']} steps, success {meta['train_success']:.3f}")
 
 

@@ -42,15 +42,15 @@ grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
   32 episodes, cost critic with its own Adam at half the policy lr;
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
 
-**The last three are the seed's training choices and the defaults since session 5.** Until then the presets
-bootstrapped time-outs, used ``vf_loss_coeff=0.5`` and learned the log-std ("with 10× fewer steps the policy
-has to sharpen sooner"). From scratch, ``rl_no_aci`` with the seed's three choices reached greedy success
-32.6 % in distribution at 4.54 M steps against 8.6 % with the old ones (seed 0), and a second seed confirmed
-the direction (README, *Session 5*). For ``ours`` they are not yet better: in a 1.8 M-step probe it
-learned to flee the crowd once λ ≈ 1 (``lagrange_lr=8e-4``, the seed's per-sample λ rate, did not). To
-reproduce a run made with the old defaults (``pretrained:ours-cv``), add ``--override
-truncation_as_terminal=false --override vf_loss_coeff=0.5 --override model.learn_log_std=true --tag <name>``
-to its recorded command.
+**Value coefficient 0.25, terminal time-outs and the fixed std are the seed's training choices and the
+defaults since session 5.** Until then the presets bootstrapped time-outs, used ``vf_loss_coeff=0.5`` and
+learned the log-std ("with 10× fewer steps the policy has to sharpen sooner"). From scratch, ``rl_no_aci``
+with the seed's three choices reached greedy success 32.6 % in distribution at 4.54 M steps against 8.6 %
+with the old ones (seed 0), and a second seed confirmed the direction (README, *Session 5*). For ``ours``
+they are not yet better: in a 1.8 M-step probe it learned to flee the crowd once λ ≈ 1 (``lagrange_lr=8e-4``,
+the seed's per-sample λ rate, did not). To reproduce a run made with the old defaults
+(``pretrained:ours-cv``), add ``--override truncation_as_terminal=false --override vf_loss_coeff=0.5
+--override model.learn_log_std=true --tag <name>`` to its recorded command.
 """
 
 from __future__ import annotations

@@ -69,3 +69,19 @@ def test_evaluate_crowd_curves_are_trailing_means(tmp_path):
     png = mod.plot_curves(tmp_path / "runs", tmp_path / "curves.png", window=10)
     assert png is not None and png.stat().st_size > 10_000
     assert mod.plot_curves(tmp_path / "empty", tmp_path / "none.png") is None
+
+
+def test_ship_pretrained_writes_the_compact_training_curve(tmp_path):
+    """Shipped checkpoints carry the run's curve in SHIPPED_COLUMNS: integer counts, 4 significant digits."""
+    import csv
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ship_pretrained", ROOT / "examples" / "ship_pretrained.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    row = {k: "1.0" for k in mod.SHIPPED_COLUMNS}
+    row.update({"timesteps": "1981.0", "return_mean": "-19.91234", "lambda": "nan", "vf_loss": "3.5"})
+    mod.write_compact_metrics([row], tmp_path / "m.csv")
+    out = list(csv.DictReader((tmp_path / "m.csv").open()))
+    assert list(out[0]) == list(mod.SHIPPED_COLUMNS)  # vf_loss and the other columns are dropped
+    assert out[0]["timesteps"] == "1981" and out[0]["return_mean"] == "-19.91" and out[0]["lambda"] == "nan"
