@@ -59,6 +59,16 @@ def main() -> None:
     parser.add_argument("--deadline", default=None, help="stop every run at HH:MM UTC")
     parser.add_argument("--output", default="runs/crowd")
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
+    parser.add_argument(
+        "--checkpoint-every", type=int, default=25,
+        help="iterations between full checkpoints (<run>/checkpoint: weights, both Adam states, λ and its "
+        "cost window, counters; written to a temp folder, then renamed)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="continue every run from its <output>/<run>/checkpoint (same flags as the first call); "
+        "metrics.csv is cut back to the checkpoint's iteration and continues",
+    )  # fmt: skip
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override env field")
     parser.add_argument(
@@ -133,15 +143,23 @@ def main() -> None:
         out = Path(args.output) / name
         out.mkdir(parents=True, exist_ok=True)
         save_preset(preset, out / "preset.yaml")
-        (out / "command.txt").write_text(
-            f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
-            f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}"
-            + (f" --init-from {args.init_from}" if args.init_from else "")
-            + extra
-            + "\n"
-            f"algo={algo_name} env={args.env_id}\n"
-        )
+        with (out / "command.txt").open("a" if args.resume else "w") as cmd:
+            cmd.write(
+                f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
+                f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}"
+                + (f" --init-from {args.init_from}" if args.init_from else "")
+                + extra
+                + "\n"
+                f"algo={algo_name} env={args.env_id}\n"
+            )
         prev_rows: list[dict] = []
+        resume_from = out / "checkpoint"
+        if args.resume and not resume_from.exists() and (out / "checkpoint.old").exists():
+            (out / "checkpoint.old").rename(resume_from)  # killed between the two renames
+        if args.resume and not (resume_from / "rllib_checkpoint.json").exists():
+            parser.error(f"--resume: {resume_from} holds no complete checkpoint")
+        if args.resume and args.init_from:
+            parser.error("--resume and --init-from exclude each other")
         if args.init_from:
             prev = Path(args.init_from) / name
             if not prev.is_dir():
@@ -153,6 +171,14 @@ def main() -> None:
                 preset = preset.replace(lagrange={**preset.lagrange, "lambda_init": lam})
         algorithm = build_config(args.env_id, algo_name, preset, seed=args.seed).build_algo()
         offset = {"iteration": 0.0, "timesteps": 0.0}
+        if args.resume:
+            algorithm.restore_from_path(str(resume_from.resolve()))
+            done_iters = int(algorithm.iteration)
+            prev_rows = [
+                r for r in csv.DictReader((out / "metrics.csv").open()) if float(r["iteration"]) <= done_iters
+            ]
+            with (out / "command.txt").open("a") as cmd:
+                cmd.write(f"resumed at iteration {done_iters}\n")
         if args.init_from:
             from ray.rllib.core.rl_module.rl_module import RLModule
 
@@ -186,6 +212,21 @@ def main() -> None:
             shutil.rmtree(final)
         tmp.rename(final)
 
+    def checkpoint(run: dict) -> None:
+        """Full algorithm state to <run>/checkpoint, atomically (a kill leaves the previous one whole)."""
+        import shutil
+
+        final = run["out"] / "checkpoint"
+        tmp = run["out"] / "checkpoint.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        run["algo"].save_to_path(str(tmp.resolve()))
+        old = run["out"] / "checkpoint.old"
+        shutil.rmtree(old, ignore_errors=True)
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+
     def _stop(signum, frame):  # SIGTERM (cluster preemption, `kill`): leave through the finally below
         raise SystemExit(f"stopped by signal {signum}")
 
@@ -207,9 +248,12 @@ def main() -> None:
                 print(f"[{name:10s} {time.time() - t0:7.0f}s] {format_progress(row)}", flush=True)
                 if run["it"] % args.save_every == 0:
                     save(run)
+                if args.checkpoint_every and run["it"] % args.checkpoint_every == 0:
+                    checkpoint(run)
     finally:
         for run in runs.values():
             save(run)
+            checkpoint(run)
             run["fh"].close()
             run["algo"].stop()
     print(

@@ -85,6 +85,8 @@ CROWD_MODULE_DEFAULTS: dict[str, Any] = {
     "cost_critic": "separate",  # "separate" (own encoder, seed) or "shared" (head on the GRU output)
     "cost_embed_dim": 32,  # separate cost critic: embedding width
     "cost_hiddens": (64,),  # cost-critic MLP hidden layers
+    "actor_init": "seed",  # actor output layer: "seed" (orthogonal, gain 1, bias 0) or "small" (x 0.01)
+    "head_init": "default",  # actor / critic hidden layers: "default" (torch) or "orthogonal" (seed, gain √2)
     "log_std_init": 0.0,  # initial log std of the Gaussian [log(m/s)]
     "learn_log_std": False,  # seed: std fixed at 1
     "num_rows": 20,  # N_o, only needed to split a flat observation (obs_mode="flat")
@@ -298,11 +300,37 @@ class CrowdAttentionGRUModule(TorchRLModule, ValueFunctionAPI):
             )
         else:
             self.cost_head = _mlp([self.gru_hidden, *hh, 1], act=nn.Tanh, last_act=False)
-        # Small actor output layer: initial mean ~ 0 (as CrowdNav++'s orthogonal init with gain 0.01).
-        with torch.no_grad():
-            self.actor[-1].weight.mul_(0.01)
-            self.actor[-1].bias.zero_()
+        self._init_heads(cfg["actor_init"], cfg["head_init"])
         self.action_dist_cls = TorchDiagGaussian
+
+    def _init_heads(self, actor_init: str, head_init: str) -> None:
+        """Initialise the actor and reward-critic heads.
+
+        ``actor_init="seed"``: the Gaussian mean layer orthogonal with gain 1 and bias 0, as the seed's
+        ``DiagGaussian`` (GenSafeNav ``rl/networks/distributions.py``; the 0.01 gain there belongs to its
+        Categorical head). ``"small"`` scales torch's default init by 0.01 (initial mean ≈ 0): the policy
+        gradient then reaches the shared trunk ≈ 100× weaker than the value gradient and the policy hardly
+        trains it. ``head_init="orthogonal"``: hidden layers orthogonal with gain √2, the critic's output
+        with gain 1, biases 0 (the seed's ``init_`` of its actor / critic MLPs).
+        """
+        if actor_init not in ("seed", "small"):
+            raise ValueError(f"actor_init must be 'seed' or 'small', got {actor_init!r}")
+        if head_init not in ("default", "orthogonal"):
+            raise ValueError(f"head_init must be 'default' or 'orthogonal', got {head_init!r}")
+        with torch.no_grad():
+            if head_init == "orthogonal":
+                for head in (self.actor, self.critic):
+                    linears = [m for m in head if isinstance(m, nn.Linear)]
+                    for layer in linears:
+                        gain = 1.0 if layer is linears[-1] else math.sqrt(2.0)
+                        nn.init.orthogonal_(layer.weight, gain=gain)
+                        nn.init.zeros_(layer.bias)
+            out = self.actor[-1]
+            if actor_init == "seed":
+                nn.init.orthogonal_(out.weight, gain=1.0)
+            else:
+                out.weight.mul_(0.01)
+            out.bias.zero_()
 
     # ----------------------------------------------------------------------------------------------
     def get_initial_state(self) -> dict[str, np.ndarray]:

@@ -59,7 +59,14 @@ from typing import Any
 
 from crowdgrid.policies.presets import Preset, register_preset
 
-__all__ = ["CROWD_ALGOS", "CROWD_MODULE", "CROWD_PRESET_NAMES", "crowd_preset", "smoke_preset"]
+__all__ = [
+    "CROWD_ALGOS",
+    "CROWD_MODULE",
+    "CROWD_PRESET_NAMES",
+    "crowd_preset",
+    "seed_preset",
+    "smoke_preset",
+]
 
 CROWD_MODULE = "crowdgrid.policies.crowd_module:CrowdAttentionGRUModule"
 
@@ -84,6 +91,31 @@ SEED_LAGRANGE: dict[str, Any] = {
     "cost_window": 32,
     "cvf_coeff": 0.5,
 }
+
+FAST_LAGRANGE: dict[str, Any] = {
+    **SEED_LAGRANGE,
+    # one λ step per 1,920 env steps: half the seed's lr keeps its rate per sample (1.6e-3 per 3,840)
+    "lagrange_lr": 8e-4,
+    "standardize_cost_adv": True,
+}
+"""PPO-Lagrangian settings of the scaled ``ours`` preset (the seed's, per sample)."""
+
+SEED_MODULE: dict[str, Any] = {
+    "embed_dim": 256,
+    "num_heads": 2,
+    "human_hiddens": [128],
+    "robot_hiddens": [256],
+    "gru_hidden": 128,
+    "head_hiddens": [256, 256],
+    "head_init": "orthogonal",
+    "cost_embed_dim": 64,
+    "cost_hiddens": [256, 256],
+}
+"""Module sizes of the ``*-seed`` presets: the seed's widths where our structure has the same part (human
+embedding MLP 128 wide, robot embedding 256, GRU 128, actor and critic 2 × 256 tanh with orthogonal init).
+The seed's attention runs at 512 wide and its cost critic is a second copy of the whole network
+(≈ 2.5 M parameters each, from the layer shapes of GenSafeNav ``rl/networks/selfAttn_srnn_temp_node.py``);
+here the attention is 256 wide and the cost critic has its own smaller encoder."""
 
 _VARIANTS = {
     # name: (uses radii, algorithm, description)
@@ -119,6 +151,7 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
             "use_radii": radii,
             "max_seq_len": FRAGMENT + 1,
             "learn_log_std": False,
+            "actor_init": "seed",
             **SMALL_MODULE,
         },
         num_env_runners=0,
@@ -133,11 +166,44 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         entropy_coeff=0.0,
         vf_loss_coeff=0.25,
         vf_clip_param=1e4,
+        value_clip=0.1,
         grad_clip=0.5,
         truncation_as_terminal=True,
-        lagrange=dict(SEED_LAGRANGE) if algo == "ppo-lag" else {},
+        lagrange=dict(FAST_LAGRANGE) if algo == "ppo-lag" else {},
         stop_timesteps=2_000_000,
         checkpoint_every=100,
+    )
+
+
+def seed_preset(variant: str) -> Preset:
+    """The seed's PPO settings unchanged (GenSafeNav ``arguments.py`` / ``config.py``), CV predictor.
+
+    128 envs × 30 steps = 3,840 env steps per update; 5 epochs × 32 minibatches of 120 (160 SGD steps per
+    update); Adam lr 3e-5, ε 1e-5; clip 0.08 with the seed's value clip at 0.08; value coefficient
+    0.5 · 0.5 · MSE; entropy 0; grad norm 0.5; std 1; γ 0.99, GAE 0.95; both advantages standardised;
+    λ by Adam at 1.6e-3 per update; cost critic at lr/2; :data:`SEED_MODULE` sizes.
+    """
+    base = crowd_preset(variant)
+    return base.replace(
+        name=f"{variant}-seed",
+        description=f"{base.description.split(';')[0]}; the seed's PPO settings and widths, unscaled",
+        model_config={
+            "use_radii": base.model_config["use_radii"],
+            "max_seq_len": FRAGMENT + 1,
+            "learn_log_std": False,
+            "actor_init": "seed",
+            **SEED_MODULE,
+        },
+        num_envs_per_env_runner=128,
+        train_batch_size=128 * FRAGMENT,
+        minibatch_size=120,
+        num_epochs=5,
+        lr=3e-5,
+        adam_eps=1e-5,
+        clip_param=0.08,
+        value_clip=0.08,
+        lagrange={**SEED_LAGRANGE, "standardize_cost_adv": True} if base.lagrange else {},
+        checkpoint_every=50,
     )
 
 
@@ -172,3 +238,6 @@ for _variant, (_radii, _algo, _text) in _VARIANTS.items():
         _p = register_preset(crowd_preset(_variant, _pred), overwrite=True)
         CROWD_ALGOS[_p.name] = _algo
         CROWD_PRESET_NAMES.append(_p.name)
+    _p = register_preset(seed_preset(_variant), overwrite=True)
+    CROWD_ALGOS[_p.name] = _algo
+    CROWD_PRESET_NAMES.append(_p.name)

@@ -26,14 +26,17 @@ import torch
 from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
 from ray.rllib.utils.torch_utils import clip_gradients
 
+from crowdgrid.policies.ppo_loss import SeedValueClipMixin, install_old_values
+
 __all__ = ["FastPPOTorchLearner", "FusedGradientsMixin", "adam", "fused_clip_gradients"]
 
 _BIG = 10e8  # RLlib's nan_to_num bound for norms
 
 
-def adam(params: Iterable[torch.nn.Parameter]) -> torch.optim.Adam:
-    """Multi-tensor Adam (``foreach=True``); RLlib sets the learning rate when registering it."""
-    return torch.optim.Adam(list(params), foreach=True)
+def adam(params: Iterable[torch.nn.Parameter], eps: float = 1e-8) -> torch.optim.Adam:
+    """Multi-tensor Adam (``foreach=True``); RLlib sets the learning rate when registering it. ``eps`` is
+    the learner setting ``adam_eps`` (torch's 1e-8 by default; the crowd seed uses 1e-5)."""
+    return torch.optim.Adam(list(params), eps=float(eps), foreach=True)
 
 
 def fused_clip_gradients(
@@ -80,15 +83,17 @@ class FusedGradientsMixin:
         return None
 
 
-class FastPPOTorchLearner(FusedGradientsMixin, PPOTorchLearner):
-    """RLlib's PPO torch learner with fused gradient post-processing and multi-tensor Adam (and the
-    ``truncation_as_terminal`` learner setting: ``ppo_lag.install_truncations_as_terminal``)."""
+class FastPPOTorchLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
+    """RLlib's PPO torch learner with fused gradient post-processing and multi-tensor Adam, plus the learner
+    settings ``truncation_as_terminal`` (``ppo_lag.install_truncations_as_terminal``), ``value_clip``
+    (:mod:`crowdgrid.policies.ppo_loss`) and ``adam_eps``."""
 
     def build(self) -> None:
         super().build()
         from crowdgrid.policies.ppo_lag import install_truncations_as_terminal
 
         install_truncations_as_terminal(self)
+        install_old_values(self)
 
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         module = self._module[module_id]
@@ -96,6 +101,9 @@ class FastPPOTorchLearner(FusedGradientsMixin, PPOTorchLearner):
         if not params:
             return super().configure_optimizers_for_module(module_id, config)
         self.register_optimizer(
-            module_id=module_id, optimizer=adam(params), params=params, lr_or_lr_schedule=config.lr
+            module_id=module_id,
+            optimizer=adam(params, (config.learner_config_dict or {}).get("adam_eps", 1e-8)),
+            params=params,
+            lr_or_lr_schedule=config.lr,
         )
         return None

@@ -15,9 +15,16 @@ then λ ← clip(λ, 0, λ_max). A ``None``/NaN J_c (no episode completed yet) s
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
-__all__ = ["LAGRANGE_DEFAULTS", "LagrangeMultiplier", "check_lagrange_keys", "lagrange_settings"]
+__all__ = [
+    "LAGRANGE_DEFAULTS",
+    "EpisodeCostWindow",
+    "LagrangeMultiplier",
+    "check_lagrange_keys",
+    "lagrange_settings",
+]
 
 LAGRANGE_DEFAULTS: dict[str, Any] = {
     "cost_limit": 0.4,  # d: allowed mean episode cost (seed crowd setting)
@@ -33,6 +40,9 @@ LAGRANGE_DEFAULTS: dict[str, Any] = {
     "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)
     "cost_truncation_as_terminal": False,  # True: no cost bootstrap at env truncation (seed)
     "truncation_as_terminal": False,  # True: no reward *and* cost bootstrap at env truncation (seed)
+    # Learner settings of both algorithms (PPO and PPO-Lagrangian), from the preset:
+    "value_clip": None,  # ε_v of the seed's clipped value loss (policies/ppo_loss.py); None: RLlib's loss
+    "adam_eps": 1e-8,  # Adam ε of every optimizer (the crowd seed: 1e-5)
 }
 
 
@@ -47,6 +57,10 @@ def lagrange_settings(learner_config_dict: dict[str, Any] | None) -> dict[str, A
             raise ValueError(f"{key} must be >= 0, got {cfg[key]!r}")
     if float(cfg["lambda_init"]) > float(cfg["lambda_max"]):
         raise ValueError(f"lambda_init {cfg['lambda_init']} exceeds lambda_max {cfg['lambda_max']}")
+    if cfg["value_clip"] is not None and not float(cfg["value_clip"]) > 0.0:
+        raise ValueError(f"value_clip must be > 0 or None, got {cfg['value_clip']!r}")
+    if not float(cfg["adam_eps"]) > 0.0:
+        raise ValueError(f"adam_eps must be > 0, got {cfg['adam_eps']!r}")
     if int(cfg["cost_window"]) < 1:
         raise ValueError(f"cost_window must be >= 1, got {cfg['cost_window']!r}")
     if cfg["pid"] is not None:
@@ -118,6 +132,49 @@ class LagrangeMultiplier:
         self.pid_integral = float(state.get("pid_integral", 0.0))
         self.pid_prev_error = float(state.get("pid_prev_error", 0.0))
         self.updates = int(state.get("updates", 0))
+
+
+class EpisodeCostWindow:
+    """J_c: the mean undiscounted cost of the last ``size`` finished episodes (the seed's 32), built from
+    episode chunks.
+
+    An episode reaches the learner in chunks (RLlib cuts it at every rollout fragment); :meth:`add` sums the
+    chunks of one episode by its id and, when the chunk that ends it arrives, appends the total to the
+    window. Episodes still running are kept apart and never enter J_c. The finished totals are checkpointed
+    with λ (:meth:`get_state`); running sums are not (a restored run starts its episodes afresh).
+    """
+
+    def __init__(self, size: int) -> None:
+        if int(size) < 1:
+            raise ValueError(f"cost_window must be >= 1, got {size!r}")
+        self.size = int(size)
+        self.finished: deque[float] = deque(maxlen=self.size)
+        self._running: dict[Any, float] = {}
+
+    def add(self, episode_id: Any, cost: float, done: bool) -> float | None:
+        """One chunk of episode ``episode_id`` with undiscounted ``cost``; ``done``: it ends the episode.
+        Returns the episode's total cost when it ends, else ``None``."""
+        total = self._running.pop(episode_id, 0.0) + float(cost)
+        if not done:
+            self._running[episode_id] = total
+            return None
+        self.finished.append(total)
+        return total
+
+    def extend(self, costs: Any) -> None:
+        """Append the totals of finished episodes, oldest first."""
+        self.finished.extend(float(c) for c in costs)
+
+    def mean(self) -> float | None:
+        """J_c, or ``None`` before the first finished episode."""
+        return sum(self.finished) / len(self.finished) if self.finished else None
+
+    def get_state(self) -> dict[str, Any]:
+        return {"size": self.size, "finished": list(self.finished)}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.finished = deque((float(c) for c in state.get("finished", [])), maxlen=self.size)
+        self._running = {}
 
 
 def check_lagrange_keys(overrides: dict[str, Any]) -> None:

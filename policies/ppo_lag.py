@@ -21,8 +21,9 @@ Four parts:
    ``cvf_coeff · masked_mean((V_c − R_c)²)``; logs ``cvf_loss`` and ``lagrange_multiplier``.
 4. **λ** lives in the learner state (``get_state()["lagrange"]``, so it survives checkpoints) and is updated
    in ``before_gradient_based_update`` — once per iteration, after sampling, before the first SGD epoch
-   (OmniSafe's order) — from J_c, the mean undiscounted episode cost over the last ``cost_window`` episodes
-   (logged by :class:`EpisodeCostCallback`, passed in by :class:`PPOLag`'s ``training_step``):
+   (OmniSafe's order) — from J_c, the mean undiscounted episode cost over the last ``cost_window`` finished
+   episodes, across iterations as in the seed (:class:`PPOLag`'s ``training_step`` sums each episode's
+   chunks and passes the totals of the episodes that ended; the learner keeps the window with λ):
 
    * ``lambda_optimizer="sgd"``: λ ← λ + η_λ (J_c − d);
    * ``"adam"`` (seed, OmniSafe): one Adam step on L_λ = −λ (J_c − d), so λ moves ≈ η_λ per iteration;
@@ -69,7 +70,13 @@ from ray.rllib.utils.postprocessing.value_predictions import compute_value_targe
 from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad_n_episodes, unpad_data_if_necessary
 
 from crowdgrid.policies.fast_learner import FusedGradientsMixin, adam
-from crowdgrid.policies.lagrange import LAGRANGE_DEFAULTS, LagrangeMultiplier, lagrange_settings
+from crowdgrid.policies.ppo_loss import SeedValueClipMixin, install_old_values
+from crowdgrid.policies.lagrange import (
+    LAGRANGE_DEFAULTS,
+    EpisodeCostWindow,
+    LagrangeMultiplier,
+    lagrange_settings,
+)
 
 __all__ = [
     "COST_ADVANTAGES",
@@ -89,6 +96,8 @@ __all__ = [
 COST_ADVANTAGES = "cost_advantages"
 COST_VALUE_TARGETS = "cost_value_targets"
 EPISODE_COST = "episode_cost"
+FINISHED_EPISODE_COSTS = "finished_episode_costs"
+"""``timesteps`` key of a learner update: the costs of the episodes that ended in this batch (oldest first)."""
 _TRUNC_KEY = "_crowdgrid_env_truncated"
 
 
@@ -226,12 +235,13 @@ class CostGAE(ConnectorV2):
         return batch
 
 
-class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
+class PPOLagLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
     """PPO torch learner with a cost critic, cost GAE and the Lagrange multiplier (see module docstring)."""
 
     def build(self) -> None:
         self.lagrange_settings = lagrange_settings(self.config.learner_config_dict)
         self.lagrange = LagrangeMultiplier(self.lagrange_settings)
+        self.cost_window = EpisodeCostWindow(self.lagrange_settings["cost_window"])
         super().build()
         if self._learner_connector is not None and self.config.add_default_connectors_to_learner_pipeline:
             self._learner_connector.insert_after(
@@ -247,6 +257,7 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
             if self.lagrange_settings["cost_truncation_as_terminal"]:
                 self._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, _RecordEnvTruncations())
         install_truncations_as_terminal(self)
+        install_old_values(self)
 
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         module = self._module[module_id]
@@ -257,8 +268,9 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
         params = self.get_parameters(module)
         main = [p for p in params if id(p) not in cost_ids]
         cost = [p for p in params if id(p) in cost_ids]
+        eps = self.lagrange_settings["adam_eps"]
         self.register_optimizer(
-            module_id=module_id, optimizer=adam(main), params=main, lr_or_lr_schedule=config.lr
+            module_id=module_id, optimizer=adam(main, eps), params=main, lr_or_lr_schedule=config.lr
         )
         cost_lr = self.lagrange_settings["cost_lr"]
         if cost_lr is None:
@@ -268,15 +280,22 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
         self.register_optimizer(
             module_id=module_id,
             optimizer_name="cost_critic",
-            optimizer=adam(cost),
+            optimizer=adam(cost, eps),
             params=cost,
             lr_or_lr_schedule=float(cost_lr),
         )
 
     def before_gradient_based_update(self, *, timesteps: dict[str, Any]) -> None:
         super().before_gradient_based_update(timesteps=timesteps)
-        lam = self.lagrange.update(timesteps.get(EPISODE_COST))
+        if FINISHED_EPISODE_COSTS in timesteps:  # PPOLag: J_c over the last cost_window episodes
+            self.cost_window.extend(timesteps[FINISHED_EPISODE_COSTS])
+            jc = self.cost_window.mean()
+        else:  # a caller that computes J_c itself
+            jc = timesteps.get(EPISODE_COST)
+        lam = self.lagrange.update(jc)
         self.metrics.log_value((ALL_MODULES, "lagrange_multiplier"), lam, window=1)
+        if jc is not None:
+            self.metrics.log_value((ALL_MODULES, "cost_window_mean"), float(jc), window=1)
 
     def update_lagrange(self, mean_episode_cost: float | None) -> float:
         """Update λ from J_c outside ``update()`` (the 'simpler alternative' of spec §5); returns λ."""
@@ -311,12 +330,15 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
         state["lagrange"] = self.lagrange.get_state()
+        state["cost_window"] = self.cost_window.get_state()
         return state
 
     def set_state(self, state) -> None:
         super().set_state(state)
         if "lagrange" in state:
             self.lagrange.set_state(state["lagrange"])
+        if "cost_window" in state:
+            self.cost_window.set_state(state["cost_window"])
 
 
 def _robot_episodes(episode: Any) -> list[Any]:
@@ -369,9 +391,14 @@ def episode_metrics(final_info: dict[str, Any] | None) -> dict[str, float]:
 
 
 class EpisodeCostCallback(RLlibCallback):
-    """Logs per episode: ``episode_cost`` (mean over the last ``cost_window`` episodes) and, from the final
-    info (see :func:`episode_metrics`), ``episode_success``, ``episode_collisions`` and, on the grid world,
-    ``episode_masked_moves`` and ``episode_illegal``."""
+    """Logs per finished episode: ``episode_cost`` and, from the final info (see :func:`episode_metrics`),
+    ``episode_success``, ``episode_collisions`` and, on the grid world, ``episode_masked_moves`` and
+    ``episode_illegal``, each as a mean metric with window ``cost_window``.
+
+    These are for the training log only. RLlib's mean metrics restart at every reduce, so each iteration's
+    value is the mean over the episodes that ended in that iteration (at most ``cost_window`` of them). λ does
+    not read them: :class:`PPOLag` sums the sampled chunks itself and the learner keeps J_c over the last
+    ``cost_window`` finished episodes (:class:`~crowdgrid.policies.lagrange.EpisodeCostWindow`)."""
 
     def on_episode_end(
         self, *, episode, prev_episode_chunks=None, env_runner=None, metrics_logger=None, **kw
@@ -392,7 +419,20 @@ class EpisodeCostCallback(RLlibCallback):
 
 
 class PPOLag(PPO):
-    """PPO whose ``training_step`` passes J_c (``episode_cost``) to the learners, which update λ first."""
+    """PPO whose ``training_step`` passes the costs of the episodes that ended in the batch to the learners,
+    which keep J_c over the last ``cost_window`` of them and update λ first."""
+
+    def _finished_episode_costs(self, episodes: list[Any]) -> list[float]:
+        """Sum each sampled chunk's cost into its episode; the totals of the episodes that ended."""
+        if not hasattr(self, "_running_costs"):
+            self._running_costs = EpisodeCostWindow(1)
+        key = (self.config.learner_config_dict or {}).get("cost_key", "cost")
+        finished = []
+        for chunk in episodes:
+            total = self._running_costs.add(chunk.id_, episode_cost([chunk], key), bool(chunk.is_done))
+            if total is not None:
+                finished.append(total)
+        return finished
 
     def training_step(self) -> None:
         if not self.config.enable_env_runner_and_connector_v2:
@@ -410,8 +450,7 @@ class PPOLag(PPO):
             if not episodes:
                 return
             self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
-        cost = self.metrics.peek((ENV_RUNNER_RESULTS, EPISODE_COST), default=float("nan"))  # None raises
-        cost = None if cost is None else float(convert_to_numpy(cost))
+        finished = self._finished_episode_costs(episodes)
         with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
             learner_results = self.learner_group.update(
                 episodes=episodes,
@@ -422,7 +461,7 @@ class PPOLag(PPO):
                     NUM_MODULE_STEPS_TRAINED_LIFETIME: self.metrics.peek(
                         (LEARNER_RESULTS, ALL_MODULES, NUM_MODULE_STEPS_TRAINED_LIFETIME), default=0
                     ),
-                    EPISODE_COST: cost,
+                    FINISHED_EPISODE_COSTS: finished,
                 },
                 num_epochs=self.config.num_epochs,
                 minibatch_size=self.config.minibatch_size,

@@ -69,7 +69,12 @@ class Preset:
     vf_loss_coeff: float = 0.5
     """Reward-critic loss weight."""
     vf_clip_param: float = 10.0
-    """Clip on the reward critic's squared error (RLlib semantics)."""
+    """Clip on the reward critic's squared error (RLlib semantics; unused when ``value_clip`` is set)."""
+    value_clip: float | None = None
+    """ε_v of the seed's clipped value loss, max((V − R)², (V_old + clip(V − V_old, ±ε_v) − R)²)
+    (:mod:`crowdgrid.policies.ppo_loss`); ``None``: RLlib's squared-error clip ``vf_clip_param``."""
+    adam_eps: float = 1e-8
+    """Adam ε of every optimizer of the run (torch's default; the crowd seed uses 1e-5)."""
     grad_clip: float | None = 0.5
     """Global gradient-norm clip (``None``: none)."""
     use_kl_loss: bool = False
@@ -135,6 +140,14 @@ class Preset:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.lambda_ <= 1.0:
             raise ValueError(f"gamma and lambda_ must be in [0, 1], got {self.gamma}, {self.lambda_}")
+        if self.value_clip is not None and not (
+            isinstance(self.value_clip, (int, float))
+            and math.isfinite(self.value_clip)
+            and self.value_clip > 0
+        ):
+            raise ValueError(f"value_clip must be a finite number > 0 or None, got {self.value_clip!r}")
+        if not isinstance(self.adam_eps, (int, float)) or not 0 < self.adam_eps < 1:
+            raise ValueError(f"adam_eps must be a number in (0, 1), got {self.adam_eps!r}")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip!r}")
         from crowdgrid.policies.lagrange import check_lagrange_keys

@@ -110,6 +110,10 @@ def build_config(
     learner_settings = dict(preset.lagrange)
     if preset.truncation_as_terminal:
         learner_settings["truncation_as_terminal"] = True
+    if preset.value_clip is not None:
+        learner_settings["value_clip"] = float(preset.value_clip)
+    if preset.adam_eps != 1e-8:
+        learner_settings["adam_eps"] = float(preset.adam_eps)
     if algo == "ppo-lag":
         config = ppo_lag_config(**learner_settings)
     else:  # the settings only size the callback's episode window for PPO (same curves as PPO-Lag)
