@@ -85,3 +85,36 @@ def test_ship_pretrained_writes_the_compact_training_curve(tmp_path):
     out = list(csv.DictReader((tmp_path / "m.csv").open()))
     assert list(out[0]) == list(mod.SHIPPED_COLUMNS)  # vf_loss and the other columns are dropped
     assert out[0]["timesteps"] == "1981" and out[0]["return_mean"] == "-19.91" and out[0]["lambda"] == "nan"
+
+
+def test_train_crowd_resumes_from_its_full_checkpoint(tmp_path):
+    import csv
+
+    tiny = [
+        *("--presets", "ours", "--output", str(tmp_path / "runs"), "--tag", "tiny", "--checkpoint-every", "1"),
+        *("--set", "num_humans=3", "--set", "max_steps=12"),
+        *("--override", "num_envs_per_env_runner=2", "--override", "train_batch_size=32"),
+        *("--override", "minibatch_size=32", "--override", "num_epochs=1", "--override", "model.max_seq_len=17"),
+        *("--override", "model.embed_dim=8", "--override", "model.gru_hidden=8"),
+    ]
+    _run("train_crowd.py", *tiny, "--stop-timesteps", "64", tmp_path=tmp_path)
+    run = tmp_path / "runs" / "ours-tiny"
+    assert (run / "checkpoint" / "rllib_checkpoint.json").exists() and not (run / "checkpoint.tmp").exists()
+    first = list(csv.DictReader((run / "metrics.csv").open()))
+    _run("train_crowd.py", *tiny, "--stop-timesteps", "128", "--resume", tmp_path=tmp_path)
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    iters = [int(float(r["iteration"])) for r in rows]
+    steps = [float(r["timesteps"]) for r in rows]
+    assert iters == list(range(1, len(rows) + 1)) and len(rows) > len(first)  # no duplicate, none missing
+    assert all(b > a for a, b in zip(steps, steps[1:])) and steps[-1] >= 128
+    assert rows[: len(first)] == first
+    # λ continues from the checkpoint's value (not λ₀ again)
+    lam_first, lam_next = float(first[-1]["lambda"]), float(rows[len(first)]["lambda"])
+    assert abs(lam_next - lam_first) < 0.01 and lam_next != pytest.approx(0.1, abs=1e-7)
+    # a run without a checkpoint refuses --resume with one line
+    ray_env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "train_crowd.py"), *tiny, "--tag", "other", "--resume"],
+        capture_output=True, text=True, timeout=300, env=ray_env, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "no complete checkpoint" in proc.stderr
