@@ -19,38 +19,33 @@ The algorithm is chosen on the command line (``crowdgrid train crowdgrid/CrowdNa
 env's DtACI on (``uncertainty="dtaci"``) so that the logged intrusion cost is the same quantity for all
 variants; ``rl_no_aci`` just does not feed the radii to the policy.
 
-**Scaling the seed's PPO settings to two (shared) CPU cores** (seed, companion spec §4.2: 128 envs × 30
-steps, 5 epochs, 32 minibatches, clip 0.08, lr 3e-5, γ 0.99, GAE λ 0.95, entropy 0, value coefficient 0.5,
-grad norm 0.5, std fixed at 1, GRU 128, 2·10⁷ steps):
+**The seed's PPO settings** (GenSafeNav ``arguments.py`` / ``config.py``): 128 envs × 30 steps, 5 epochs ×
+32 minibatches, Adam lr 3e-5 (ε 1e-5), clip 0.08 with the value change clipped at the same 0.08, value
+coefficient 0.5 · 0.5 · MSE, entropy 0, grad norm 0.5, std fixed at 1, γ 0.99, GAE λ 0.95, both advantages
+standardised, time-outs terminal, a Gaussian mean layer with orthogonal init (gain 1), 2·10⁷ steps.
+:func:`seed_preset` registers them unchanged as ``rl_no_aci-seed``, ``rl_aci-seed`` and ``ours-seed``
+(module widths :data:`SEED_MODULE`: 1.20 M parameters with radii against the seed's 2.50 M per network).
 
-* B = 64 sub-envs × 30-step fragments = 1,920 env steps per iteration (half the seed's 3,840;
-  ``max_seq_len`` 31 = fragment + RLlib's bootstrap row, so each fragment is one training sequence);
-* 4 epochs × 8 minibatches of 240 steps (8 sequences): 32 SGD steps per 1,920 steps against the seed's 80
-  (5 epochs × 32 minibatches of 120 per 3,840) — hence lr 2.5e-4 (the seed's 3e-5 is tuned for 5,208
-  updates × 160 SGD steps) and clip 0.1 (seed 0.08). A first run with 3 epochs × 2 minibatches of 960
-  (6 SGD steps per iteration) did not move the return in 100k steps: the number of gradient steps, not the
-  number of samples, is what two CPU cores limit;
-* a smaller module than the class defaults for the same reason (embeddings 32, GRU 64, heads 64: 54,404
-  parameters with radii, 9,409 of them the cost critic);
-* entropy 0, grad norm 0.5, γ 0.99, GAE λ 0.95 as in the seed; value coefficient 0.25 (the seed's
-  0.5 · 0.5 · MSE: RLlib's ``vf_loss_coeff`` multiplies the squared error); RLlib's value-error clip is lifted
-  (``vf_clip_param`` 1e4: returns reach ~30 and RLlib clips the *squared* error);
-* time-outs are terminal as in the seed (``truncation_as_terminal=True``: no reward or cost bootstrap at the
-  200-step truncation; fragment cuts still bootstrap);
-* the Gaussian std is fixed at 1 as in the seed (``model_config["learn_log_std"]=False``; ``True`` learns it);
-* PPO-Lagrangian: the seed's d = 0.4 per episode, λ₀ = 0.1, Adam on λ with lr 1.6e-3, J_c over the last
-  32 episodes, cost critic with its own Adam at half the policy lr;
+**The scaled presets** (``rl_no_aci``, ``rl_aci``, ``ours``) keep every choice that shapes the update and
+change only what two CPU cores limit:
+
+* B = 64 sub-envs × 30-step fragments = 1,920 env steps per iteration (``max_seq_len`` 31 = fragment +
+  RLlib's bootstrap row, so each fragment is one training sequence);
+* 4 epochs × 8 minibatches of 240 steps: 32 SGD steps per 1,920 env steps against the seed's 80, hence
+  lr 2.5e-4 and clip 0.1 (the seed's value clip follows: ``value_clip=0.1``);
+* a smaller module (:data:`SMALL_MODULE`: 54,404 parameters with radii, 9,409 of them the cost critic);
+* the seed's actor init (``actor_init="seed"``) and clipped value loss
+  (:mod:`crowdgrid.policies.ppo_loss`). Without them the policy gradient reaches the shared trunk ≈ 100×
+  weaker than the value gradient and the early curve is several times slower per sample than the seed's;
+* PPO-Lagrangian: d = 0.4 per episode, λ₀ = 0.1, Adam on λ at 8e-4 per iteration (the seed's 1.6e-3 per
+  3,840 steps, per sample), J_c over the last 32 finished episodes, standardised cost advantages, cost
+  critic with its own Adam at half the policy lr;
+* everything else as the seed: entropy 0, grad norm 0.5, γ 0.99, GAE λ 0.95, value coefficient 0.25,
+  time-outs terminal (``truncation_as_terminal``), std fixed at 1 (``learn_log_std=False``);
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
 
-**Value coefficient 0.25, terminal time-outs and the fixed std are the seed's training choices and the
-defaults since session 5.** Until then the presets bootstrapped time-outs, used ``vf_loss_coeff=0.5`` and
-learned the log-std ("with 10× fewer steps the policy has to sharpen sooner"). From scratch, ``rl_no_aci``
-with the seed's three choices reached greedy success 32.6 % in distribution at 4.54 M steps against 8.6 %
-with the old ones (seed 0), and a second seed confirmed the direction (README, *Session 5*). For ``ours``
-they are not yet better: in a 1.8 M-step probe it learned to flee the crowd once λ ≈ 1 (``lagrange_lr=8e-4``,
-the seed's per-sample λ rate, did not). To reproduce a run made with the old defaults
-(``pretrained:ours-cv``), add ``--override truncation_as_terminal=false --override vf_loss_coeff=0.5
---override model.learn_log_std=true --tag <name>`` to its recorded command.
+Checkpoints trained before the actor init and value clip were the defaults (``pretrained:rl_no_aci-cv``)
+record the overrides that reproduce them in their ``info.json``.
 """
 
 from __future__ import annotations
