@@ -12,7 +12,11 @@ does the same work with PyTorch's multi-tensor (``foreach``) ops:
   RLlib's per-tensor path (its warnings, ``nan_to_num`` and skip rules), and likewise whenever torch LR
   schedulers, grad scalers or ``torch_skip_nan_gradients`` are configured;
 * :func:`adam` builds ``torch.optim.Adam(..., foreach=True)`` (the multi-tensor implementation of the same
-  algorithm).
+  algorithm);
+* ``_set_optimizer_lr`` stores the learning rate in the param groups as a Python float. RLlib's ``Scheduler``
+  hands a 0-d tensor to the optimizer when an lr *schedule* is registered (``Learner.register_optimizer``),
+  and multi-tensor Adam rejects a tensor lr unless ``capturable=True`` ("lr as a Tensor is not supported
+  for capturable=False and foreach=True"); the value is the same, so single-tensor Adam's update is too.
 
 Used by :class:`crowdgrid.policies.ppo_lag.PPOLagLearner` and :class:`FastPPOTorchLearner` (plain PPO).
 """
@@ -60,6 +64,12 @@ class FusedGradientsMixin:
 
     def _get_clip_function(self):  # RLlib hook used by postprocess_gradients_for_module
         return fused_clip_gradients
+
+    @staticmethod
+    def _set_optimizer_lr(optimizer: torch.optim.Optimizer, lr: float | torch.Tensor) -> None:
+        """RLlib hook (registration and every lr-schedule update): the lr as a float (module docstring)."""
+        for group in optimizer.param_groups:
+            group["lr"] = float(lr)
 
     def apply_gradients(self, gradients_dict: dict[Any, torch.Tensor]) -> None:
         general = (

@@ -27,7 +27,9 @@ LAGRANGE_DEFAULTS: dict[str, Any] = {
     "lambda_optimizer": "adam",  # "adam" (seed/OmniSafe) or "sgd" (λ ← λ + η_λ (J_c − d))
     "pid": None,  # None or {"kp": 0.05, "ki": 0.0005, "kd": 0.1} (FSRL defaults) -> PID-Lagrangian
     "cvf_coeff": 0.5,  # cost-critic loss weight: 0.5 (V_c − R_c)² as in the seed
-    "cost_lr": None,  # cost-critic Adam lr (None: half the policy lr, seed); needs cost_critic_parameters()
+    # cost-critic Adam lr (None: half the policy lr, point by point for an lr schedule, as the seed); the
+    # module needs cost_critic_parameters()
+    "cost_lr": None,
     "cost_window": 32,  # N_win: episodes in the mean episode cost J_c
     "cost_key": "cost",  # infos key of the per-step cost
     "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)

@@ -9,7 +9,8 @@ Four parts:
 
 1. **Module.** Any RLModule with ``ValueFunctionAPI`` and ``compute_cost_values(batch, embeddings=None)``
    (e.g. :class:`crowdgrid.policies.modules.MaskedGridModule`). If it also has ``cost_critic_parameters()``,
-   the cost critic gets its own Adam (seed: half the policy learning rate).
+   the cost critic gets its own Adam (seed: half the policy learning rate, or of each point of an lr
+   schedule).
 2. :class:`CostGAE`, a learner connector inserted after ``GeneralAdvantageEstimation``: per-step costs from
    ``infos["cost"]`` (the cost of action *t* is in ``infos[t + 1]``; the phantom bootstrap row of
    ``AddOneTsToEpisodesAndTruncate`` gets 0), cost values under ``no_grad``, then
@@ -82,6 +83,7 @@ __all__ = [
     "PPOLagLearner",
     "episode_cost",
     "episode_metrics",
+    "half_lr",
     "ppo_lag_config",
     "row_costs",
 ]
@@ -90,6 +92,13 @@ COST_ADVANTAGES = "cost_advantages"
 COST_VALUE_TARGETS = "cost_value_targets"
 EPISODE_COST = "episode_cost"
 _TRUNC_KEY = "_crowdgrid_env_truncated"
+
+
+def half_lr(lr: float | list[list[float]]) -> float | list[list[float]]:
+    """The cost critic's default learning rate: half the policy's (seed), point by point for a schedule."""
+    if isinstance(lr, (list, tuple)):
+        return [[int(step), 0.5 * float(value)] for step, value in lr]
+    return 0.5 * float(lr)
 
 
 def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") -> np.ndarray:
@@ -261,16 +270,12 @@ class PPOLagLearner(FusedGradientsMixin, PPOTorchLearner):
             module_id=module_id, optimizer=adam(main), params=main, lr_or_lr_schedule=config.lr
         )
         cost_lr = self.lagrange_settings["cost_lr"]
-        if cost_lr is None:
-            if not isinstance(config.lr, (int, float)):
-                raise ValueError("cost_lr must be set explicitly when lr is a schedule")
-            cost_lr = 0.5 * float(config.lr)
         self.register_optimizer(
             module_id=module_id,
             optimizer_name="cost_critic",
             optimizer=adam(cost),
             params=cost,
-            lr_or_lr_schedule=float(cost_lr),
+            lr_or_lr_schedule=half_lr(config.lr) if cost_lr is None else float(cost_lr),
         )
 
     def before_gradient_based_update(self, *, timesteps: dict[str, Any]) -> None:
