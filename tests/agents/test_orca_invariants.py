@@ -180,6 +180,8 @@ def test_batched_equals_single_env_calls_serial_and_parallel():
     kw["group"] = rng.integers(-1, 3, (B, n))
     obstacles = [np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])]
     batched = step(kw, obstacles=obstacles)
+    # Exact by construction: the numba kernels are compiled without fastmath (no reassociation, no FMA
+    # contraction, no SVML), and each env's arithmetic is the same whatever its batch position or thread.
     for b in range(B):
         single = step({k: v[b : b + 1] for k, v in kw.items()}, obstacles=obstacles)
         np.testing.assert_array_equal(batched[b], single[0])

@@ -54,7 +54,9 @@ def test_same_seed_same_episode(scenario):
 @pytest.mark.parametrize("scenario", ["default", "groups", "rushing"])
 def test_batched_core_matches_single_env_step_for_step(scenario):
     # aci_mode="mean" makes the conformal radii independent of the shared sampling generator, so every
-    # output (observation, reward, cost, events, auto-resets) must agree exactly.
+    # output (observation, reward, cost, events, auto-resets) must agree exactly: the numba kernels are
+    # compiled without fastmath, so a sub-env's arithmetic does not depend on its batch position (and a
+    # tolerance would not help a chaotic 160-step rollout).
     B, steps = 3, 160
     fields = dict(scenario=scenario, aci_mode="mean", max_steps=60)
     batch, rngs_b, urng_b, _ = make_core(B, seed=20, **fields)

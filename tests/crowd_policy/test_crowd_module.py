@@ -17,6 +17,11 @@ pytestmark = pytest.mark.rllib
 
 N_O, K = 20, 5
 PAD = 15.0
+TOL = {"rtol": 1e-5, "atol": 1e-6}
+"""Tolerance for module outputs compared across batch positions, batch contents or input layouts: the
+matmuls run on BLAS / vector kernels, and PyTorch does not promise bit-equal rows across batch positions,
+shapes or CPUs (rows differed in the last bit on an AMD EPYC). ``torch.equal`` stays only where a value is
+set exactly (masked outputs, the fixed log-std)."""
 
 
 def _space(k: int = K) -> gym.spaces.Dict:
@@ -98,13 +103,13 @@ def test_forward_0_1_20_visible_padded_rows_do_not_matter(cost_critic):
     junk["spatial_edges"][pad] = rng.normal(0, 100, junk["spatial_edges"][pad].shape)
     junk["conformity_scores"][pad] = rng.uniform(0, 1, junk["conformity_scores"][pad].shape)
     for a, b in zip(ref, _run(m, junk)):
-        assert torch.equal(a, b)
+        torch.testing.assert_close(b, a, **TOL)
     # A visible row does matter (the module is not ignoring humans).
     moved = {k: v.copy() for k, v in obs.items()}
     moved["spatial_edges"][1, 0, 0, :] += 1.0
     out = _run(m, moved)
     assert not torch.allclose(out[0][1], ref[0][1]) and not torch.allclose(out[2][1], ref[2][1])
-    assert torch.equal(out[0][0], ref[0][0])  # other batch rows untouched
+    torch.testing.assert_close(out[0][0], ref[0][0], **TOL)  # other batch rows untouched
 
 
 def test_visible_rows_are_permutation_invariant():
@@ -130,7 +135,7 @@ def test_zero_visible_humans_output_depends_only_on_robot():
     obs["spatial_edges"][1] = 0.0  # different padding values in the empty env
     a = _run(m, obs)
     for t in a:
-        assert torch.equal(t[0], t[1])
+        torch.testing.assert_close(t[0], t[1], **TOL)
 
 
 def test_sequence_training_matches_stepwise_inference():
@@ -157,13 +162,16 @@ def test_radii_flag_and_parameter_count():
     obs = _obs(np.random.default_rng(4), [4])
     changed = {k: v.copy() for k, v in obs.items()}
     changed["conformity_scores"][0, 0, :4] = 0.9
-    assert not torch.equal(_run(with_r, obs)[0], _run(with_r, changed)[0])
-    assert torch.equal(_run(without, obs)[0], _run(without, changed)[0])  # rl_no_aci ignores radii
+    # the radii move the GRU state and both critics beyond the tolerance (the policy head starts near 0)
+    for before, after in list(zip(_run(with_r, obs), _run(with_r, changed)))[1:]:
+        assert not torch.allclose(before, after, **TOL)
+    for before, after in zip(_run(without, obs), _run(without, changed)):  # rl_no_aci ignores radii
+        torch.testing.assert_close(after, before, **TOL)
     n = count_parameters(with_r)
     assert n["total"] == n["policy"] + n["cost_critic"] and n["cost_critic"] > 0
     assert n["total"] > count_parameters(without)["total"]
     # Fixed std 1 by default (seed), learnable on request.
-    assert torch.equal(_run(with_r, obs)[0][..., 2:], torch.zeros(1, 1, 2))
+    assert torch.equal(_run(with_r, obs)[0][..., 2:], torch.zeros(1, 1, 2))  # exact: a constant
     assert any(name == "log_std" for name, _ in _module(learn_log_std=True).named_parameters())
 
 
@@ -200,7 +208,8 @@ def test_flat_observation_gives_the_same_outputs_as_dict():
         out = flat_m.forward_train(batch)
         c = flat_m.compute_cost_values(batch)
     ref = _run(dict_m, obs)
-    assert torch.equal(out[Columns.ACTION_DIST_INPUTS], ref[0]) and torch.equal(c, ref[2])
+    torch.testing.assert_close(out[Columns.ACTION_DIST_INPUTS], ref[0], **TOL)
+    torch.testing.assert_close(c, ref[2], **TOL)
     with pytest.raises(ValueError, match="flat observation size"):
         CrowdAttentionGRUModule(
             observation_space=gym.spaces.Box(-1, 1, (371,), np.float32),
