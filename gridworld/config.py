@@ -48,7 +48,8 @@ class GridConfig:
     """Whether the waypoint-patrolling obstacle is on the site (a ``O`` in ``layout`` also turns it on)."""
     waypoints: tuple[tuple[int, int], ...] = DEFAULT_WAYPOINTS
     """Obstacle patrol ``(x, y)`` cells, visited in order then looped; the obstacle starts on the first
-    (or on the layout's ``O``)."""
+    (or on the layout's ``O``). Checked against the site (inside, not a wall, reachable) even without the
+    obstacle, except the default route, which a smaller or custom site need not contain."""
     layout: str | None = None
     """ASCII map (``#`` wall, ``.`` free, ``R`` robot, ``H`` human, ``O`` obstacle, ``B`` object, ``G``
     goal); items not drawn are placed at random. ``None``: an empty ``width x height`` site with a wall

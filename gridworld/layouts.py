@@ -18,7 +18,7 @@ import numpy as np
 
 from crowdgrid.agents.astar_human import human_table
 from crowdgrid.agents.waypoint_obstacle import obstacle_table
-from crowdgrid.gridworld.config import GridConfig
+from crowdgrid.gridworld.config import DEFAULT_WAYPOINTS, GridConfig
 from crowdgrid.gridworld.state import ITEM_ORDER, GridSite
 
 __all__ = ["Layout", "build_site", "empty_layout", "grid_graph", "parse_layout", "site_for"]
@@ -118,17 +118,20 @@ def build_site(config: GridConfig) -> GridSite:
     obstacle_on = config.obstacle_on
 
     waypoints = np.asarray(config.waypoints, dtype=np.int64).reshape(-1, 2)
-    if obstacle_on:
+    # Waypoints given without the obstacle are checked too (bad input is an error even when unused); the
+    # default route is not, as a smaller or custom site without the obstacle need not contain it.
+    start = fixed.get("obstacle", tuple(config.waypoints[0]))
+    if obstacle_on or config.waypoints != DEFAULT_WAYPOINTS:
         for x, y in config.waypoints:
             if not (0 <= x < width and 0 <= y < height):
                 raise ValueError(f"waypoints: {(x, y)} is outside the {width}x{height} grid")
             if walls[y, x]:
                 raise ValueError(f"waypoints: {(x, y)} is a wall cell")
-        start = fixed.get("obstacle", tuple(config.waypoints[0]))
         route = [start, *config.waypoints]
         for a, b in zip(route[:-1], route[1:]):
             if not nx.has_path(graph, a, b):
                 raise ValueError(f"waypoints: {b} is unreachable from {a}")
+    if obstacle_on:
         fixed.setdefault("obstacle", start)
     else:
         fixed.pop("obstacle", None)

@@ -63,6 +63,10 @@ def test_missing_robot_action_and_non_dict(env):
         (dict(obstacle=True, waypoints=((20, 3),)), "waypoints"),
         (dict(obstacle=True, waypoints=((1.5, 2),)), "waypoints"),
         (dict(obstacle=True, waypoints=()), "waypoints"),
+        # waypoints are checked without the obstacle too
+        (dict(waypoints=((0, 0),)), "waypoints: \\(0, 0\\) is a wall cell"),
+        (dict(waypoints=((20, 3),)), "waypoints: \\(20, 3\\) is outside"),
+        (dict(waypoints=((1.5, 2),)), "waypoints"),
         (dict(width=2), "too small"),
         (dict(width=3, height=3), "too small"),
         (dict(width=4, height=4, obstacle=True, waypoints=((1, 1),)), "too small"),
@@ -81,6 +85,16 @@ def test_missing_robot_action_and_non_dict(env):
 def test_bad_config_names_the_field(config, needle):
     with pytest.raises(ValueError, match=needle):
         construction_site_v0.parallel_env(**config)
+
+
+def test_waypoints_without_the_obstacle_are_checked_but_the_default_route_is_not():
+    env = construction_site_v0.parallel_env(waypoints=[(2, 2), (3, 3)])  # valid, unused without the obstacle
+    env.reset(seed=0)
+    assert env.possible_agents == ["robot_0"]
+    small = construction_site_v0.parallel_env(width=5, height=5)  # default route lies outside: not checked
+    small.reset(seed=0)
+    with pytest.raises(ValueError, match="waypoints"):
+        construction_site_v0.parallel_env(width=5, height=5, waypoints=[(2, 2), (8, 2)])
 
 
 def test_unreachable_object_is_rejected(sites):
