@@ -43,6 +43,9 @@ def read_run(path: Path) -> dict:
     import yaml
 
     rows = [{k: _f(v) for k, v in r.items()} for r in csv.DictReader((path / "metrics.csv").open())]
+    for r in rows:  # shipped checkpoints keep a compact curve without the timing columns
+        for key in ("iter_s", "learn_s", "lambda", "collisions", "cost", "success"):
+            r.setdefault(key, math.nan)
     preset_path = path / "preset.yaml"
     preset = yaml.safe_load(preset_path.read_text()) if preset_path.exists() else {}
     return {"name": path.name if path.parent.name in ("", ".") else f"{path.parent.name}/{path.name}",
@@ -104,7 +107,7 @@ def summarise(run: dict, competence: float) -> dict:
     wall = 0.0
     reached = None
     for r, s in zip(rows, succ):
-        wall += r["iter_s"] if math.isfinite(r["iter_s"]) else 0.0
+        wall += r["iter_s"] if math.isfinite(r["iter_s"]) else math.nan
         if reached is None and math.isfinite(s) and s >= competence:
             reached = (wall, r["timesteps"])
     p = run["preset"]
