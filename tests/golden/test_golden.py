@@ -1,0 +1,30 @@
+"""Golden test: every pinned env configuration replays exactly the recorded episodes.
+
+Each case's fingerprint (sha256 of the full state trajectory, observations, rewards, costs, dones and infos,
+floats hashed through their exact bytes) must equal the one stored in ``fingerprints.json``. These are
+same-machine, same-code comparisons of our own deterministic simulators, so equality is exact, not within a
+tolerance; a refactor that keeps behaviour bit-identical keeps every digest. Regenerate the file with
+``python tools/make_golden.py`` only for an intended behaviour change.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from golden_cases import GOLDEN_FILE, cases
+
+_STORED = json.loads(GOLDEN_FILE.read_text())
+_CASES = dict(cases())
+
+
+def test_every_case_is_stored():
+    assert sorted(_CASES) == sorted(_STORED)
+
+
+@pytest.mark.parametrize("case_id", sorted(_CASES))
+def test_fingerprint(case_id):
+    current = _CASES[case_id]()
+    stored = _STORED[case_id]
+    changed = sorted(part for part in stored if current.get(part) != stored[part])
+    assert not changed, f"{case_id}: {', '.join(changed)} changed"
