@@ -149,7 +149,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
     if args.command == "train-predictor":
         import importlib
 
-        return int(importlib.import_module("crowdgrid.envs.learned_predictor").main(rest) or 0)
+        return int(importlib.import_module("crowdgrid.policies.predictor_training").main(rest) or 0)
     get_spec(args.env_id)  # ValueError listing the known IDs
     if args.command == "train":
         from crowdgrid.policies.presets import get_preset

@@ -30,6 +30,8 @@ import numpy as np
 
 from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, format_table, mean_ci, proportion_ci
+from crowdgrid.policies.pretrained import info as pretrained_info
+from crowdgrid.policies.pretrained import resolve as resolve_pretrained
 
 __all__ = [
     "EvalResult",
@@ -38,6 +40,7 @@ __all__ = [
     "evaluate_policy",
     "find_module_dir",
     "load_policy",
+    "load_pretrained",
     "make_baseline",
     "render_episodes",
     "results_table",
@@ -179,10 +182,8 @@ def training_env_config(checkpoint_or_baseline: str) -> dict[str, Any]:
     on the robot-centred view, whose observations have another shape) and applies ``--set`` on top.
     """
     if checkpoint_or_baseline.startswith("pretrained:"):
-        from crowdgrid.policies.pretrained import info
-
         try:
-            return dict(info(checkpoint_or_baseline.split(":", 1)[1]).get("env_config") or {})
+            return dict(pretrained_info(checkpoint_or_baseline.split(":", 1)[1]).get("env_config") or {})
         except (KeyError, ValueError, FileNotFoundError):
             return {}
     path = Path(checkpoint_or_baseline)
@@ -197,16 +198,19 @@ def training_env_config(checkpoint_or_baseline: str) -> dict[str, Any]:
     return {}
 
 
+def load_pretrained(name: str, **kwargs: Any) -> ModulePolicy:
+    """A greedy :class:`ModulePolicy` of the shipped checkpoint ``pretrained:<name>`` (or bare ``<name>``)."""
+    return ModulePolicy.from_checkpoint(resolve_pretrained(name), **kwargs)
+
+
 def load_policy(checkpoint_or_baseline: str, env_id: str, **kw: Any) -> tuple[str, Any]:
     """``(name, policy)`` for a checkpoint path or a baseline name; ``ValueError`` if it is neither."""
     family = get_spec(env_id).family
     names = GRID_BASELINES if family == "gridworld" else CROWD_BASELINES
     if checkpoint_or_baseline.lower().replace("_", "-") in names:
         return checkpoint_or_baseline, make_baseline(checkpoint_or_baseline, env_id)
-    if checkpoint_or_baseline.startswith("pretrained:"):  # crowdgrid.policies.pretrained
-        from crowdgrid.policies.pretrained import resolve
-
-        return checkpoint_or_baseline, ModulePolicy.from_checkpoint(resolve(checkpoint_or_baseline), **kw)
+    if checkpoint_or_baseline.startswith("pretrained:"):
+        return checkpoint_or_baseline, load_pretrained(checkpoint_or_baseline, **kw)
     if not Path(checkpoint_or_baseline).exists():
         raise ValueError(
             f"{checkpoint_or_baseline!r} is neither an existing checkpoint nor a baseline "

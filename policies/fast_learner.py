@@ -85,12 +85,12 @@ class FusedGradientsMixin:
 
 class FastPPOTorchLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
     """RLlib's PPO torch learner with fused gradient post-processing and multi-tensor Adam, plus the learner
-    settings ``truncation_as_terminal`` (``ppo_lag.install_truncations_as_terminal``), ``value_clip``
+    settings ``truncation_as_terminal`` (``cost_connectors.install_truncations_as_terminal``), ``value_clip``
     (:mod:`crowdgrid.policies.ppo_loss`) and ``adam_eps``."""
 
     def build(self) -> None:
         super().build()
-        from crowdgrid.policies.ppo_lag import install_truncations_as_terminal
+        from crowdgrid.policies.cost_connectors import install_truncations_as_terminal
 
         install_truncations_as_terminal(self)
         install_old_values(self)

@@ -42,18 +42,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-import torch
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
-from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
-from ray.rllib.callbacks.callbacks import RLlibCallback
-from ray.rllib.connectors.common.numpy_to_tensor import NumpyToTensor
-from ray.rllib.connectors.connector_v2 import ConnectorV2
-from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate, GeneralAdvantageEstimation
 from ray.rllib.core import ALL_MODULES
-from ray.rllib.core.columns import Columns
-from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
-from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.utils.metrics import (
     ENV_RUNNER_RESULTS,
@@ -65,357 +55,44 @@ from ray.rllib.utils.metrics import (
     SYNCH_WORKER_WEIGHTS_TIMER,
     TIMERS,
 )
-from ray.rllib.utils.numpy import convert_to_numpy
-from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
-from ray.rllib.utils.postprocessing.zero_padding import split_and_zero_pad_n_episodes, unpad_data_if_necessary
 
-from crowdgrid.policies.fast_learner import FusedGradientsMixin, adam
-from crowdgrid.policies.ppo_loss import SeedValueClipMixin, install_old_values
+# The connectors, learner and callback live in their own modules; they are re-exported here because
+# checkpoints pickle class paths under ``crowdgrid.policies.ppo_lag`` and user code imports them from here.
+from crowdgrid.policies.cost_callback import EpisodeCostCallback, episode_cost, episode_metrics
+from crowdgrid.policies.cost_connectors import (
+    COST_ADVANTAGES,
+    COST_VALUE_TARGETS,
+    CostGAE,
+    TruncationsAsTerminal,
+    install_truncations_as_terminal,
+    row_costs,
+)
 from crowdgrid.policies.lagrange import (
     LAGRANGE_DEFAULTS,
     EpisodeCostWindow,
     LagrangeMultiplier,
     lagrange_settings,
 )
+from crowdgrid.policies.ppo_lag_learner import EPISODE_COST, FINISHED_EPISODE_COSTS, PPOLagLearner
 
 __all__ = [
     "COST_ADVANTAGES",
     "COST_VALUE_TARGETS",
+    "EPISODE_COST",
+    "FINISHED_EPISODE_COSTS",
     "LAGRANGE_DEFAULTS",
     "CostGAE",
     "EpisodeCostCallback",
     "LagrangeMultiplier",
     "PPOLag",
     "PPOLagLearner",
+    "TruncationsAsTerminal",
     "episode_cost",
     "episode_metrics",
+    "install_truncations_as_terminal",
     "ppo_lag_config",
     "row_costs",
 ]
-
-COST_ADVANTAGES = "cost_advantages"
-COST_VALUE_TARGETS = "cost_value_targets"
-EPISODE_COST = "episode_cost"
-FINISHED_EPISODE_COSTS = "finished_episode_costs"
-"""``timesteps`` key of a learner update: the costs of the episodes that ended in this batch (oldest first)."""
-_TRUNC_KEY = "_crowdgrid_env_truncated"
-
-
-def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") -> np.ndarray:
-    """Per-row costs of an episode chunk of ``length`` rows after ``AddOneTsToEpisodesAndTruncate``.
-
-    ``infos`` has ``length + 1`` entries (entry 0 is the reset/previous-chunk info); the cost of action *t*
-    is in ``infos[t + 1]``, and the last (phantom bootstrap) row gets 0.
-    """
-    if len(infos) != length + 1:
-        raise ValueError(f"expected {length + 1} infos for a chunk of {length} rows, got {len(infos)}")
-    costs = [float((i or {}).get(cost_key, 0.0)) for i in infos[1:length]] + [0.0]
-    return np.asarray(costs, dtype=np.float32)
-
-
-class _RecordEnvTruncations(ConnectorV2):
-    """Records which chunks the *env* truncated (``AddOneTsToEpisodesAndTruncate`` marks every cut chunk)."""
-
-    def __call__(self, *, rl_module, batch, episodes, shared_data=None, **kwargs):
-        if shared_data is not None:
-            shared_data[_TRUNC_KEY] = {
-                id(e): bool(e.is_truncated)
-                for e in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
-            }
-        return batch
-
-
-class TruncationsAsTerminal(ConnectorV2):
-    """Learner connector (put it first): env-truncated episodes become terminated ones, so neither the reward
-    GAE nor :class:`CostGAE` bootstraps at a time-out — the seed's (CrowdNav++/GenSafeNav) treatment, where a
-    robot that runs out the clock loses the value it was still expecting. Chunks cut at a fragment boundary
-    are not done and stay bootstrapped. Installed by :func:`install_truncations_as_terminal` (learner setting
-    ``truncation_as_terminal``, from ``Preset.truncation_as_terminal``)."""
-
-    def __call__(self, *, rl_module, batch, episodes, shared_data=None, **kwargs):
-        for e in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False):
-            if e.is_truncated and not e.is_terminated:
-                e.is_terminated = True
-                e.is_truncated = False
-        return batch
-
-
-def install_truncations_as_terminal(learner: Any) -> None:
-    """Put :class:`TruncationsAsTerminal` before ``AddOneTsToEpisodesAndTruncate`` in ``learner``'s pipeline
-    when its ``learner_config_dict["truncation_as_terminal"]`` is set (after that connector every cut chunk
-    looks truncated)."""
-    if not (learner.config.learner_config_dict or {}).get("truncation_as_terminal"):
-        return
-    if learner._learner_connector is None or not learner.config.add_default_connectors_to_learner_pipeline:
-        raise ValueError("truncation_as_terminal needs RLlib's default learner connectors")
-    learner._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, TruncationsAsTerminal())
-
-
-class CostGAE(ConnectorV2):
-    """Learner connector: cost GAE from ``infos[cost_key]``, after ``GeneralAdvantageEstimation``."""
-
-    def __init__(
-        self,
-        input_observation_space=None,
-        input_action_space=None,
-        *,
-        gamma: float,
-        lambda_: float,
-        cost_key: str = "cost",
-        standardize: bool = False,
-        truncation_as_terminal: bool = False,
-    ) -> None:
-        super().__init__(input_observation_space, input_action_space)
-        self.gamma = float(gamma)
-        self.lambda_ = float(lambda_)
-        self.cost_key = cost_key
-        self.standardize = bool(standardize)
-        self.truncation_as_terminal = bool(truncation_as_terminal)
-        self._to_tensor: NumpyToTensor | None = None
-
-    def __call__(self, *, rl_module, episodes, batch, shared_data=None, **kwargs):
-        sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
-        env_truncated = (shared_data or {}).get(_TRUNC_KEY, {})
-        results: dict[str, dict[str, np.ndarray]] = {}
-        device = None
-        for module_id in list(batch.keys()):
-            module = rl_module[module_id]
-            inner = module.unwrapped() if hasattr(module, "unwrapped") else module
-            if not hasattr(inner, "compute_cost_values"):
-                continue
-            mod_batch = batch[module_id]
-            with torch.no_grad():
-                cost_values = inner.compute_cost_values(mod_batch)
-            device = cost_values.device
-            cost_values = convert_to_numpy(cost_values)
-            eps = [e for e in sa_episodes if e.module_id in (None, module_id)]
-            lens = [len(e) for e in eps]
-            cost_values = unpad_data_if_necessary(lens, cost_values)
-            if cost_values.shape[0] != sum(lens):
-                raise RuntimeError(
-                    f"CostGAE: {cost_values.shape[0]} cost values for episodes of total length {sum(lens)}"
-                )
-            costs = np.concatenate([row_costs(e.get_infos(), len(e), self.cost_key) for e in eps])
-            terminateds = unpad_data_if_necessary(lens, convert_to_numpy(mod_batch[Columns.TERMINATEDS]))
-            truncateds = unpad_data_if_necessary(lens, convert_to_numpy(mod_batch[Columns.TRUNCATEDS]))
-            terminateds = np.asarray(terminateds, dtype=np.float32)
-            truncateds = np.asarray(truncateds, dtype=np.float32)
-            if self.truncation_as_terminal:
-                ends = np.cumsum(lens) - 2  # the last real row of every chunk
-                for e, end in zip(eps, ends):
-                    if env_truncated.get(id(e), False):
-                        terminateds[end] = 1.0
-                        truncateds[end] = 0.0
-            targets = compute_value_targets(
-                values=cost_values,
-                rewards=costs,
-                terminateds=terminateds,
-                truncateds=truncateds,
-                gamma=self.gamma,
-                lambda_=self.lambda_,
-            )
-            advantages = targets - cost_values
-            advantages = advantages - advantages.mean()
-            if self.standardize:
-                advantages = advantages / max(1e-4, float(advantages.std()))
-            if inner.is_stateful():
-                seq = inner.model_config["max_seq_len"]
-                advantages = np.stack(split_and_zero_pad_n_episodes(advantages, lens, seq), axis=0)
-                targets = np.stack(split_and_zero_pad_n_episodes(targets, lens, seq), axis=0)
-            results[module_id] = {
-                COST_ADVANTAGES: advantages.astype(np.float32),
-                COST_VALUE_TARGETS: np.asarray(targets, dtype=np.float32),
-            }
-        if results:
-            if self._to_tensor is None:
-                self._to_tensor = NumpyToTensor(as_learner_connector=True, device=device)
-            tensors = self._to_tensor(rl_module=rl_module, batch=results, episodes=episodes)
-            for module_id, cols in tensors.items():
-                batch[module_id].update(cols)
-        return batch
-
-
-class PPOLagLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
-    """PPO torch learner with a cost critic, cost GAE and the Lagrange multiplier (see module docstring)."""
-
-    def build(self) -> None:
-        self.lagrange_settings = lagrange_settings(self.config.learner_config_dict)
-        self.lagrange = LagrangeMultiplier(self.lagrange_settings)
-        self.cost_window = EpisodeCostWindow(self.lagrange_settings["cost_window"])
-        super().build()
-        if self._learner_connector is not None and self.config.add_default_connectors_to_learner_pipeline:
-            self._learner_connector.insert_after(
-                GeneralAdvantageEstimation,
-                CostGAE(
-                    gamma=self.config.gamma,
-                    lambda_=self.config.lambda_,
-                    cost_key=self.lagrange_settings["cost_key"],
-                    standardize=self.lagrange_settings["standardize_cost_adv"],
-                    truncation_as_terminal=self.lagrange_settings["cost_truncation_as_terminal"],
-                ),
-            )
-            if self.lagrange_settings["cost_truncation_as_terminal"]:
-                self._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, _RecordEnvTruncations())
-        install_truncations_as_terminal(self)
-        install_old_values(self)
-
-    def configure_optimizers_for_module(self, module_id, config=None) -> None:
-        module = self._module[module_id]
-        inner = module.unwrapped() if hasattr(module, "unwrapped") else module
-        if not hasattr(inner, "cost_critic_parameters") or not any(True for _ in inner.parameters()):
-            return super().configure_optimizers_for_module(module_id, config)
-        cost_ids = {id(p) for p in inner.cost_critic_parameters()}
-        params = self.get_parameters(module)
-        main = [p for p in params if id(p) not in cost_ids]
-        cost = [p for p in params if id(p) in cost_ids]
-        eps = self.lagrange_settings["adam_eps"]
-        self.register_optimizer(
-            module_id=module_id, optimizer=adam(main, eps), params=main, lr_or_lr_schedule=config.lr
-        )
-        cost_lr = self.lagrange_settings["cost_lr"]
-        if cost_lr is None:
-            if not isinstance(config.lr, (int, float)):
-                raise ValueError("cost_lr must be set explicitly when lr is a schedule")
-            cost_lr = 0.5 * float(config.lr)
-        self.register_optimizer(
-            module_id=module_id,
-            optimizer_name="cost_critic",
-            optimizer=adam(cost, eps),
-            params=cost,
-            lr_or_lr_schedule=float(cost_lr),
-        )
-
-    def before_gradient_based_update(self, *, timesteps: dict[str, Any]) -> None:
-        super().before_gradient_based_update(timesteps=timesteps)
-        if FINISHED_EPISODE_COSTS in timesteps:  # PPOLag: J_c over the last cost_window episodes
-            self.cost_window.extend(timesteps[FINISHED_EPISODE_COSTS])
-            jc = self.cost_window.mean()
-        else:  # a caller that computes J_c itself
-            jc = timesteps.get(EPISODE_COST)
-        lam = self.lagrange.update(jc)
-        self.metrics.log_value((ALL_MODULES, "lagrange_multiplier"), lam, window=1)
-        if jc is not None:
-            self.metrics.log_value((ALL_MODULES, "cost_window_mean"), float(jc), window=1)
-
-    def update_lagrange(self, mean_episode_cost: float | None) -> float:
-        """Update λ from J_c outside ``update()`` (the 'simpler alternative' of spec §5); returns λ."""
-        return self.lagrange.update(mean_episode_cost)
-
-    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
-        if COST_ADVANTAGES not in batch:
-            return super().compute_loss_for_module(
-                module_id=module_id, config=config, batch=batch, fwd_out=fwd_out
-            )
-        lam = float(self.lagrange.value)
-        batch = dict(batch)
-        batch[Postprocessing.ADVANTAGES] = (
-            batch[Postprocessing.ADVANTAGES] - lam * batch[COST_ADVANTAGES]
-        ) / (1.0 + lam)
-        total = super().compute_loss_for_module(
-            module_id=module_id, config=config, batch=batch, fwd_out=fwd_out
-        )
-        module = self.module[module_id].unwrapped()
-        cost_values = module.compute_cost_values(batch, embeddings=fwd_out.get(Columns.EMBEDDINGS))
-        sq = torch.pow(cost_values - batch[COST_VALUE_TARGETS], 2.0)
-        if Columns.LOSS_MASK in batch:
-            mask = batch[Columns.LOSS_MASK]
-            cvf_loss = torch.sum(sq[mask]) / torch.clamp(torch.sum(mask), min=1)
-        else:
-            cvf_loss = torch.mean(sq)
-        total = total + float(self.lagrange_settings["cvf_coeff"]) * cvf_loss
-        self.metrics.log_value((module_id, "cvf_loss"), cvf_loss, window=1)
-        self.metrics.log_value((module_id, "lagrange_multiplier"), lam, window=1)
-        return total
-
-    def get_state(self, components=None, *, not_components=None, **kwargs):
-        state = super().get_state(components, not_components=not_components, **kwargs)
-        state["lagrange"] = self.lagrange.get_state()
-        state["cost_window"] = self.cost_window.get_state()
-        return state
-
-    def set_state(self, state) -> None:
-        super().set_state(state)
-        if "lagrange" in state:
-            self.lagrange.set_state(state["lagrange"])
-        if "cost_window" in state:
-            self.cost_window.set_state(state["cost_window"])
-
-
-def _robot_episodes(episode: Any) -> list[Any]:
-    if isinstance(episode, MultiAgentEpisode):
-        eps = episode.agent_episodes
-        robots = [e for aid, e in eps.items() if str(aid).startswith("robot")]
-        return robots or list(eps.values())
-    return [episode]
-
-
-def episode_cost(chunks: list[Any], cost_key: str = "cost") -> float:
-    """Undiscounted cost of an episode given all its chunks (each chunk's ``get_infos()[1:]``)."""
-    total = 0.0
-    for chunk in chunks:
-        for e in _robot_episodes(chunk):
-            total += sum(float((i or {}).get(cost_key, 0.0)) for i in e.get_infos()[1:])
-    return total
-
-
-def episode_metrics(final_info: dict[str, Any] | None) -> dict[str, float]:
-    """Per-episode metrics from an episode's final info, for both env families (and both their shells).
-
-    The record is ``final_info["episode"]`` (gymnasium / PettingZoo shells) or ``final_info`` itself
-    (VectorEnv infos after ``DictInfoToList``). Keys read:
-
-    * ``success`` (grid and crowd);
-    * ``collisions``: the grid world's count of collisions in the episode; for the crowd env, whose record
-      has the boolean outcome ``collision`` instead (a collision ends the episode), 0 or 1. The grid's
-      *per-step* ``collision`` flag is never used: its records always carry ``collisions``;
-    * ``masked_moves`` and ``illegal`` (grid only; ``illegal`` = collisions + masked moves if absent).
-
-    Keys an env does not provide are left out (e.g. no ``illegal`` for the continuous crowd env).
-    """
-    info = final_info or {}
-    record = info.get("episode") if isinstance(info.get("episode"), dict) else info
-    values: dict[str, float] = {}
-    if "success" in record:
-        values["success"] = float(record["success"])
-    if "collisions" in record:
-        values["collisions"] = float(record["collisions"])
-    elif "collision" in record and ("outcome" in record or "event" in record or "timeout" in record):
-        values["collisions"] = float(bool(record["collision"]))  # crowd episode outcome
-    if "masked_moves" in record:
-        values["masked_moves"] = float(record["masked_moves"])
-    if "illegal" in record:
-        values["illegal"] = float(record["illegal"])
-    elif "collisions" in record and "masked_moves" in record:
-        values["illegal"] = float(record["collisions"]) + float(record["masked_moves"])
-    return values
-
-
-class EpisodeCostCallback(RLlibCallback):
-    """Logs per finished episode: ``episode_cost`` and, from the final info (see :func:`episode_metrics`),
-    ``episode_success``, ``episode_collisions`` and, on the grid world, ``episode_masked_moves`` and
-    ``episode_illegal``, each as a mean metric with window ``cost_window``.
-
-    These are for the training log only. RLlib's mean metrics restart at every reduce, so each iteration's
-    value is the mean over the episodes that ended in that iteration (at most ``cost_window`` of them). λ does
-    not read them: :class:`PPOLag` sums the sampled chunks itself and the learner keeps J_c over the last
-    ``cost_window`` finished episodes (:class:`~crowdgrid.policies.lagrange.EpisodeCostWindow`)."""
-
-    def on_episode_end(
-        self, *, episode, prev_episode_chunks=None, env_runner=None, metrics_logger=None, **kw
-    ):
-        if metrics_logger is None:
-            return
-        settings = {**LAGRANGE_DEFAULTS}
-        if env_runner is not None:
-            settings.update(dict(env_runner.config.learner_config_dict or {}))
-        window = int(settings["cost_window"])
-        chunks = [*(prev_episode_chunks or []), episode]
-        metrics_logger.log_value(
-            EPISODE_COST, episode_cost(chunks, settings["cost_key"]), reduce="mean", window=window
-        )
-        last = _robot_episodes(episode)[0].get_infos(-1) or {}
-        for k, v in episode_metrics(last).items():
-            metrics_logger.log_value(f"episode_{k}", v, reduce="mean", window=window)
 
 
 class PPOLag(PPO):

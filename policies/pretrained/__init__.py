@@ -6,11 +6,12 @@ steps trained, the env configuration the policy expects (e.g. the predictor) and
 produced it. ``crowdgrid evaluate pretrained:ours-cv crowdgrid/CrowdNav-v0`` goes through
 :func:`resolve` (wired into :func:`crowdgrid.policies.evaluate.load_policy` and the CLI).
 
-Python::
+This module is the catalogue only (paths and metadata, no torch); the loader is
+:func:`crowdgrid.policies.evaluate.load_pretrained`::
 
-    from crowdgrid.policies.pretrained import available, load_pretrained
-    policy = load_pretrained("ours-cv")          # a crowdgrid.policies.evaluate.ModulePolicy (greedy)
-    action = policy.act(observation)             # observation: the crowd env's Dict obs (spec §3)
+    from crowdgrid.policies.evaluate import load_pretrained
+    policy = load_pretrained("ours-cv")          # a greedy ModulePolicy
+    action = policy.act(observation)             # observation: the crowd env's Dict obs
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PREFIX", "available", "info", "is_pretrained", "load_pretrained", "resolve", "ship"]
+__all__ = ["PREFIX", "available", "info", "is_pretrained", "resolve", "ship"]
 
 PREFIX = "pretrained:"
 _ROOT = Path(__file__).resolve().parent
@@ -48,13 +49,6 @@ def info(name: str) -> dict[str, Any]:
     """The checkpoint's ``info.json`` (preset, algo, seed, steps, env_config, command)."""
     path = resolve(name) / "info.json"
     return json.loads(path.read_text()) if path.exists() else {}
-
-
-def load_pretrained(name: str, **kwargs: Any) -> Any:
-    """A greedy :class:`crowdgrid.policies.evaluate.ModulePolicy` of ``pretrained:<name>``."""
-    from crowdgrid.policies.evaluate import ModulePolicy
-
-    return ModulePolicy.from_checkpoint(resolve(name), **kwargs)
 
 
 def ship(module_dir: str | Path, name: str, meta: dict[str, Any], root: str | Path | None = None) -> Path:

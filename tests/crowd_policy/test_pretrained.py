@@ -11,7 +11,8 @@ pytest.importorskip("ray.rllib")
 pytest.importorskip("torch")
 
 from crowdgrid.policies.crowd_module import CrowdAttentionGRUModule  # noqa: E402
-from crowdgrid.policies.pretrained import available, info, load_pretrained, resolve  # noqa: E402
+from crowdgrid.policies.evaluate import load_pretrained  # noqa: E402
+from crowdgrid.policies.pretrained import available, info, resolve  # noqa: E402
 
 pytestmark = pytest.mark.rllib
 

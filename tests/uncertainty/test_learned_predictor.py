@@ -11,6 +11,7 @@ import pytest
 
 from crowdgrid.envs import learned_predictor as lp
 from crowdgrid.envs.prediction import ConstantVelocity
+from crowdgrid.policies import predictor_training as pt
 
 
 def test_weights_shipped_small_and_under_100k_parameters():
@@ -23,9 +24,9 @@ def test_weights_shipped_small_and_under_100k_parameters():
 def test_beats_cv_on_held_out_rollouts():
     """Acceptance (spec §1): ADE and FDE (k = 5) below CV's on held-out in-distribution ORCA rollouts
     (a simulator seed never used in training), 20,000 windows."""
-    data = lp.generate_windows("default", 20_000, seed=987_654)
+    data = pt.generate_windows("default", 20_000, seed=987_654)
     params = lp.LearnedPredictor().params
-    res = lp.evaluate(params, data)
+    res = pt.evaluate(params, data)
     print("held-out default:", res)
     assert res["ade"] < res["cv_ade"] and res["fde"] < res["cv_fde"], res
 
@@ -63,9 +64,9 @@ def test_pipeline_inference_batched_and_padding():
 def test_torch_parity_when_available():
     torch = pytest.importorskip("torch")
     params = lp.LearnedPredictor().params
-    model = lp.make_model()
+    model = pt.make_model()
     model.load_state_dict({k: torch.as_tensor(v, dtype=torch.float32) for k, v in params.items()})
-    data = lp.generate_windows("default", 2000, seed=5)
+    data = pt.generate_windows("default", 2000, seed=5)
     with torch.no_grad():
         tout = model(*(torch.as_tensor(data[k]) for k in ("ego", "nb", "nmask", "cv"))).numpy()
     nout = lp.forward_numpy(params, data["ego"].astype(float), data["nb"].astype(float), data["nmask"],
@@ -89,9 +90,9 @@ def test_runs_without_torch():
             pos = pos + 0.2
             pipe.observe(pos, np.ones((2, 4), bool), rng)
         assert np.isfinite(pipe.predictions).all() and pipe.score_valid.all()
-        from crowdgrid.envs import learned_predictor as lp
+        from crowdgrid.policies import predictor_training as pt
         try:
-            lp.make_model()
+            pt.make_model()
         except ImportError as e:
             assert "crowdgrid[rllib]" in str(e), e
             print("OK")
@@ -131,11 +132,11 @@ def test_train_predictor_command_tiny_run(tmp_path, capsys):
         "--output",
         str(out),
     ]
-    assert lp.main(argv) == 0
+    assert pt.main(argv) == 0
     printed = capsys.readouterr().out
     assert "cv_ade" in printed and "social_force" in printed and "rushing" in printed
     pred = lp.LearnedPredictor(weights=out)
     y = pred.predict(np.cumsum(np.full((3, 5, 2), 0.1), axis=1), np.ones((3, 5), bool))
     assert y.shape == (3, 5, 2) and np.all(np.isfinite(y))
     with pytest.raises(ValueError, match="windows"):
-        lp.main(["--windows", "10", "--output", str(out)])
+        pt.main(["--windows", "10", "--output", str(out)])
