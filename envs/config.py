@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-__all__ = ["SCENARIOS", "CrowdConfig", "DENSE_AREA", "DENSE_HALF_WIDTH"]
+__all__ = ["SCENARIOS", "CrowdConfig", "DENSE_AREA", "DENSE_HALF_WIDTH", "apply_max_cycles"]
 
 SCENARIOS: tuple[str, ...] = ("default", "rushing", "social_force", "groups", "square", "dense")
 """Preset names accepted by :meth:`CrowdConfig.preset` and ``crowd_nav_v0.parallel_env(scenario=...)``."""
@@ -30,6 +30,21 @@ _ACI_LOSSES = ("corrected", "seed")
 _REWARDS = ("gensafenav", "crowdnavpp")
 _OBS_MODES = ("dict", "flat")
 _GROUP_MODELS = ("orca", "moussaid")
+
+
+def apply_max_cycles(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` with PettingZoo's ``max_cycles`` renamed to ``max_steps`` (a copy; used by both envs).
+
+    Raises ``ValueError`` naming both keywords if they are given with different values.
+    """
+    if "max_cycles" not in kwargs:
+        return kwargs
+    kwargs = dict(kwargs)
+    cycles = kwargs.pop("max_cycles")
+    if "max_steps" in kwargs and kwargs["max_steps"] != cycles:
+        raise ValueError(f"max_cycles={cycles!r} contradicts max_steps={kwargs['max_steps']!r}")
+    kwargs["max_steps"] = cycles
+    return kwargs
 
 
 def _normalise_obstacles(value: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
@@ -423,12 +438,7 @@ class CrowdConfig:
         """
         if scenario not in SCENARIOS:
             raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
-        overrides = dict(overrides)
-        if "max_cycles" in overrides:
-            cycles = overrides.pop("max_cycles")
-            if "max_steps" in overrides and overrides["max_steps"] != cycles:
-                raise ValueError("max_cycles and max_steps disagree")
-            overrides["max_steps"] = cycles
+        overrides = apply_max_cycles(dict(overrides))
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(overrides) - known)
         if unknown:

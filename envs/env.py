@@ -15,15 +15,16 @@ from pettingzoo import ParallelEnv
 
 from crowdgrid.agents.protocols import WorldView
 from crowdgrid.envs import sim
-from crowdgrid.envs.config import CrowdConfig
+from crowdgrid.envs.config import CrowdConfig, apply_max_cycles
+from crowdgrid.envs.infos import episode_infos, row, step_infos, zero_infos
 from crowdgrid.envs.observation import (
     _fill_observation,
     _layout,
     dict_space,
     flat_observation,
     flat_space,
-    obs_shapes,
 )
+from crowdgrid.envs.state import obstacle_polygons, world_view
 
 __all__ = ["ROBOT", "CrowdNavParallelEnv", "make_config", "zero_info"]
 
@@ -41,14 +42,13 @@ def make_config(config: CrowdConfig | None = None, **kwargs: Any) -> CrowdConfig
     if "scenario" in kwargs and kwargs["scenario"] != config.scenario:
         raise ValueError("pass either config= or scenario=, not a different scenario for a given config")
     kwargs.pop("scenario", None)
-    if "max_cycles" in kwargs:
-        kwargs["max_steps"] = kwargs.pop("max_cycles")
+    kwargs = apply_max_cycles(kwargs)
     return config.replace(**kwargs) if kwargs else config
 
 
 def zero_info() -> dict[str, Any]:
     """The robot's reset info: the per-step keys with zero values."""
-    return {"cost": 0.0, "cost_current": 0.0, "cost_predicted": 0.0, "event": "none", "min_distance": 0.0}
+    return row(zero_infos(1), 0)
 
 
 class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
@@ -251,15 +251,11 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         reward = float(res.reward[0])
         terminated = bool(res.terminated[0])
         truncated = bool(res.truncated[0])
-        event = sim.EVENTS[res.event[0]]
-        min_distance = float(res.min_distance[0])
-        info: dict[str, Any] = {
-            "cost": float(res.cost[0]),
-            "cost_current": float(res.cost_current[0]),
-            "cost_predicted": float(res.cost_predicted[0]),
-            "event": event,
-            "min_distance": min_distance if math.isfinite(min_distance) else 0.0,
-        }
+        batched = step_infos(res)
+        if terminated or truncated:
+            batched["episode"] = episode_infos(s, res)
+        info: dict[str, Any] = row(batched, 0)
+        event = info["event"]
         if self._recorder is not None:
             truth = res.truth[0]
             info["truth"] = truth.copy()
@@ -269,21 +265,8 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
                 truth=truth, min_future_distance=info["future_min_distance"], reward=reward,
                 cost=info["cost"],
             )  # fmt: skip
-        if terminated or truncated:
-            outcome = event if event in ("success", "collision") else "timeout"
-            info["episode"] = {
-                "outcome": outcome,
-                "success": outcome == "success",
-                "collision": outcome == "collision",
-                "timeout": outcome == "timeout",
-                "steps": int(s.step_count[0]),
-                "time": float(s.step_count[0] * self.config.dt),
-                "path_length": float(s.path_length[0]),
-                "return": float(s.episode_return[0]),
-                "cost": float(s.episode_cost[0]),
-            }
-            if self._recorder is not None:
-                info["episode_record"] = self._recorder.finish(outcome)
+            if terminated or truncated:
+                info["episode_record"] = self._recorder.finish(info["episode"]["outcome"])
         observations = self._observations(flat[0])
         rewards = {ROBOT: reward}
         infos = {ROBOT: info}
@@ -372,32 +355,9 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     # -- views -----------------------------------------------------------------------------------------
     def world_view(self) -> WorldView:
         """Ground-truth snapshot (copies) for scripted planners and the viewer."""
-        s = self._state
-        return WorldView(
-            robot_position=s.robot_position[0].copy(),
-            robot_velocity=s.robot_velocity[0].copy(),
-            robot_radius=float(s.robot_radius[0]),
-            robot_goal=s.robot_goal[0].copy(),
-            robot_v_pref=float(s.robot_v_pref[0]),
-            human_position=s.human_position[0].copy(),
-            human_velocity=s.human_velocity[0].copy(),
-            human_radius=s.human_radius[0].copy(),
-            human_visible=s.visible[0].copy(),
-            dt=float(self.config.dt),
-            obstacles=self._obstacle_arrays,
-        )
-
-    @property
-    def _obstacle_arrays(self) -> tuple[np.ndarray, ...]:
-        """``config.obstacles`` as read-only (V, 2) arrays (built once)."""
         if self._obstacles is None:
-            polys = []
-            for poly in self.config.obstacles:
-                a = np.array(poly, dtype=np.float64)
-                a.flags.writeable = False
-                polys.append(a)
-            self._obstacles = tuple(polys)
-        return self._obstacles
+            self._obstacles = obstacle_polygons(self.config)
+        return world_view(self._state, 0, self._obstacles)
 
     def state(self) -> np.ndarray:
         """Global state (N + 1, 8) float32, rows humans 0..N-1 then the robot, columns
@@ -462,8 +422,3 @@ def _as_action(action: Any, agent: str) -> np.ndarray:
     if not (math.isfinite(a[0]) and math.isfinite(a[1])):
         raise ValueError(f"action of {agent} must be finite, got {a.tolist()}")
     return a
-
-
-def observation_shapes(config: CrowdConfig) -> dict[str, tuple[int, ...]]:
-    """Shapes of the Dict observation (alias of :func:`crowdgrid.envs.observation.obs_shapes`)."""
-    return obs_shapes(config)

@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from crowdgrid.agents.protocols import WorldView
 from crowdgrid.envs.config import CrowdConfig
 
-__all__ = ["CrowdState", "allocate_state"]
+__all__ = ["CrowdState", "allocate_state", "obstacle_polygons", "world_view"]
 
 
 @dataclass(slots=True, eq=False)
@@ -151,4 +152,36 @@ def allocate_state(config: CrowdConfig, num_envs: int) -> CrowdState:
         predictions=np.zeros((B, N, K, 2), f),
         prediction_valid=np.zeros((B, N), bool),
         conformal_radius=np.zeros((B, N, K), f),
+    )
+
+
+def obstacle_polygons(config: CrowdConfig) -> tuple[np.ndarray, ...]:
+    """``config.obstacles`` as read-only (V, 2) float64 arrays [m] (CCW), for :class:`WorldView`."""
+    polygons = []
+    for polygon in config.obstacles:
+        a = np.array(polygon, dtype=np.float64)
+        a.flags.writeable = False
+        polygons.append(a)
+    return tuple(polygons)
+
+
+def world_view(state: CrowdState, b: int = 0, obstacles: tuple[np.ndarray, ...] | None = None) -> WorldView:
+    """Ground-truth snapshot of env ``b`` (array copies) for scripted planners and the viewer.
+
+    ``obstacles``: the config's polygons from :func:`obstacle_polygons` (pass them to reuse one tuple; built
+    here when None).
+    """
+    s = state
+    return WorldView(
+        robot_position=s.position[b, -1].copy(),
+        robot_velocity=s.velocity[b, -1].copy(),
+        robot_radius=float(s.radius[b, -1]),
+        robot_goal=s.goal[b, -1].copy(),
+        robot_v_pref=float(s.v_pref[b, -1]),
+        human_position=s.position[b, :-1].copy(),
+        human_velocity=s.velocity[b, :-1].copy(),
+        human_radius=s.radius[b, :-1].copy(),
+        human_visible=s.visible[b].copy(),
+        dt=float(s.config.dt),
+        obstacles=obstacle_polygons(s.config) if obstacles is None else obstacles,
     )

@@ -6,10 +6,10 @@ resets that env and returns its reset observation (reward 0, not terminated/trun
 ignored). ``reset(seed=s)`` seeds sub-env i with ``s + i`` (so it reproduces a single env reset with
 ``seed=s+i``); the conformal sampling of the whole batch draws from one extra generator seeded from ``s``.
 
-Infos (dict of arrays): ``"cost"``, ``"cost_current"``, ``"cost_predicted"`` (B,) float every step,
-``"event"`` (B,) str; on the steps that end an episode the episode metrics ``"success"``, ``"collision"``,
-``"timeout"``, ``"steps"``, ``"path_length"``, ``"return"``, ``"episode_cost"`` with Gymnasium's ``_key``
-boolean masks.
+Infos (dict of (B,) arrays, built by :mod:`crowdgrid.envs.infos` like the PettingZoo env's): ``"cost"``,
+``"cost_current"``, ``"cost_predicted"``, ``"event"`` and ``"min_distance"`` every step; on the steps that
+end an episode ``"episode"``, the episode records (outcome, success, collision, timeout, steps, time,
+path_length, return, cost), with Gymnasium's ``"_episode"`` mask marking the sub-envs that ended.
 """
 
 from __future__ import annotations
@@ -25,12 +25,11 @@ from gymnasium.vector.utils import batch_space
 from crowdgrid.envs import sim
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.env import make_config
+from crowdgrid.envs.infos import episode_infos, step_infos, zero_infos
 from crowdgrid.envs.observation import dict_space, flat_observation, flat_space, unflatten_obs
+from crowdgrid.envs.state import obstacle_polygons, world_view
 
 __all__ = ["CrowdNavVectorEnv"]
-
-_EVENT_NAMES = np.array(sim.EVENTS, dtype=object)
-_EPISODE_KEYS = ("success", "collision", "timeout", "steps", "path_length", "return", "episode_cost")
 
 
 class CrowdNavVectorEnv(VectorEnv):
@@ -86,16 +85,9 @@ class CrowdNavVectorEnv(VectorEnv):
             base = seeds[0] if seeds[0] is not None else pairs[0][1]
             self._np_random, self._np_random_seed = seeding.np_random(base)
             self._uncertainty_rng = np.random.default_rng([int(base), 2])
-        res = sim.reset(self._state, self._rngs, uncertainty_rng=self._uncertainty_rng)
+        sim.reset(self._state, self._rngs, uncertainty_rng=self._uncertainty_rng)
         self._autoreset[:] = False
-        B = self.num_envs
-        infos = {
-            "cost": np.zeros(B),
-            "cost_current": np.zeros(B),
-            "cost_predicted": np.zeros(B),
-            "event": np.full(B, "none", dtype=object),
-        }
-        del res
+        infos = zero_infos(self.num_envs)
         return self._obs(), infos
 
     def step(self, actions: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -114,28 +106,11 @@ class CrowdNavVectorEnv(VectorEnv):
             uncertainty_rng=self._uncertainty_rng,
             obs_out=flat,
         )
-        s = self._state
         done = res.terminated | res.truncated
-        infos: dict[str, Any] = {
-            "cost": res.cost,
-            "cost_current": res.cost_current,
-            "cost_predicted": res.cost_predicted,
-            "event": _EVENT_NAMES[res.event],
-        }
+        infos: dict[str, Any] = step_infos(res)
         if done.any():
-            values = {
-                "success": res.event == sim.EVENT_SUCCESS,
-                "collision": res.event == sim.EVENT_COLLISION,
-                "timeout": res.event == sim.EVENT_TIMEOUT,
-                "steps": s.step_count.copy(),
-                "path_length": s.path_length.copy(),
-                "return": s.episode_return.copy(),
-                "episode_cost": s.episode_cost.copy(),
-            }
-            for key in _EPISODE_KEYS:
-                v = values[key]
-                infos[key] = np.where(done, v, np.zeros_like(v))
-                infos[f"_{key}"] = done.copy()
+            infos["episode"] = episode_infos(self._state, res)
+            infos["_episode"] = done.copy()
         self._autoreset = done.copy()
         obs = self._obs(flat)
         return obs, res.reward.astype(np.float64), res.terminated.copy(), res.truncated.copy(), infos
@@ -152,13 +127,5 @@ class CrowdNavVectorEnv(VectorEnv):
             return None
         from crowdgrid.envs.viewer import render_frame
 
-        s = self._state
-        from crowdgrid.agents.protocols import WorldView
-
-        view = WorldView(
-            s.robot_position[0].copy(), s.robot_velocity[0].copy(), float(s.robot_radius[0]),
-            s.robot_goal[0].copy(), float(s.robot_v_pref[0]), s.human_position[0].copy(),
-            s.human_velocity[0].copy(), s.human_radius[0].copy(), s.visible[0].copy(), float(self.config.dt),
-            tuple(np.array(p, dtype=np.float64) for p in self.config.obstacles),
-        )  # fmt: skip
+        view = world_view(self._state, 0, obstacle_polygons(self.config))
         return render_frame(view, sensor_range=self.config.sensor_range)

@@ -11,6 +11,8 @@ import numbers
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from crowdgrid.envs.config import apply_max_cycles
+
 __all__ = ["DEFAULT_WAYPOINTS", "GridConfig", "RENDER_MODES", "TASKS"]
 
 DEFAULT_WAYPOINTS: tuple[tuple[int, int], ...] = ((8, 2), (5, 2), (7, 4), (2, 5), (3, 8))
@@ -137,11 +139,7 @@ class GridConfig:
     @classmethod
     def from_kwargs(cls, **config: Any) -> GridConfig:
         """Build from keyword arguments; ``max_cycles`` is accepted as an alias of ``max_steps``."""
-        if "max_cycles" in config:
-            max_cycles = config.pop("max_cycles")
-            if "max_steps" in config and config["max_steps"] != max_cycles:
-                raise ValueError(f"max_cycles={max_cycles!r} contradicts max_steps={config['max_steps']!r}")
-            config["max_steps"] = max_cycles
+        config = apply_max_cycles(config)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(config) - known)
         if unknown:

@@ -602,14 +602,18 @@ class GridCore:
         """Step the rules only (no observation / mask refresh): what the core benchmark times."""
         step_batch(*self._cached(autoreset, False))
 
-    def episode_metrics(self, index: int) -> dict[str, float | int | bool]:
-        """Per-episode record of env ``index`` (valid at any time; final at the episode end)."""
-        row = self.state.ints[index]
+    def episode_records(self) -> dict[str, np.ndarray]:
+        """Per-episode records of all envs, (B,) arrays (valid at any time; final at an episode's end)."""
+        ints = self.state.ints
         return {
-            "success": bool(row[SUCCESS]),
-            "steps": int(row[T]),
-            "collisions": int(row[COLLISIONS]),
-            "masked_moves": int(row[MASKED_MOVES]),
-            "illegal": int(row[COLLISIONS] + row[MASKED_MOVES]),
-            "return": float(self.state.floats[index, RETURN]),
+            "success": ints[:, SUCCESS].astype(np.bool_),
+            "steps": ints[:, T].astype(np.int64),
+            "collisions": ints[:, COLLISIONS].astype(np.int64),
+            "masked_moves": ints[:, MASKED_MOVES].astype(np.int64),
+            "illegal": (ints[:, COLLISIONS] + ints[:, MASKED_MOVES]).astype(np.int64),
+            "return": self.state.floats[:, RETURN].copy(),
         }
+
+    def episode_metrics(self, index: int) -> dict[str, float | int | bool]:
+        """Env ``index``'s entry of :meth:`episode_records` as Python scalars."""
+        return {key: value[index].item() for key, value in self.episode_records().items()}

@@ -9,8 +9,9 @@ episode of ``construction_site_v0.parallel_env`` reset with seed ``s + i`` (test
 * Observation: dict of batched arrays ``observation`` (B, H, W, L) float32, ``action_mask`` (B, 5) int8;
   action: (B,) ints in 0..4 (``MultiDiscrete``).
 * infos: ``cost`` (B,) float32, ``action_mask`` (B, 5), ``collision`` / ``masked_move`` (B,) bool every
-  step; on a step where some episode ends also ``success``, ``steps``, ``collisions``, ``masked_moves``,
-  ``illegal``, ``return`` (B,) with gymnasium's ``_<key>`` boolean masks marking the ended sub-envs.
+  step; on a step where some episode ends also ``episode``, the episode records of the PettingZoo env's
+  ``info["episode"]`` (``success``, ``steps``, ``collisions``, ``masked_moves``, ``illegal``, ``return``)
+  as (B,) arrays, with Gymnasium's ``_episode`` mask marking the ended sub-envs.
 * ``reset(seed=int)``: sub-env ``i`` gets seed ``seed + i``; a list gives one seed per sub-env;
   ``options={"reset_mask": (B,) bool}`` resets only those sub-envs.
 """
@@ -28,15 +29,10 @@ from gymnasium.vector.utils import batch_space
 from crowdgrid.gridworld.config import GridConfig
 from crowdgrid.gridworld.sim import GridCore
 from crowdgrid.gridworld.state import (
-    COLLISIONS,
-    MASKED_MOVES,
-    RETURN,
     STEP_COLLISION,
     STEP_MASKED,
-    SUCCESS,
     TERMINATED,
     TRUNCATED,
-    T,
 )
 
 __all__ = ["ConstructionSiteVectorEnv"]
@@ -128,17 +124,8 @@ class ConstructionSiteVectorEnv(VectorEnv):
         }
         done = terminated | truncated
         if done.any():
-            values = {
-                "success": ints[:, SUCCESS].astype(np.bool_),
-                "steps": ints[:, T].astype(np.int64),
-                "collisions": ints[:, COLLISIONS].astype(np.int64),
-                "masked_moves": ints[:, MASKED_MOVES].astype(np.int64),
-                "illegal": (ints[:, COLLISIONS] + ints[:, MASKED_MOVES]).astype(np.int64),
-                "return": core.state.floats[:, RETURN].copy(),
-            }
-            for key, value in values.items():
-                infos[key] = np.where(done, value, np.zeros_like(value))
-                infos["_" + key] = done.copy()
+            infos["episode"] = core.episode_records()
+            infos["_episode"] = done.copy()
         return obs, core.reward.copy(), terminated, truncated, infos
 
     def _obs(self) -> dict[str, np.ndarray]:

@@ -36,6 +36,17 @@ class _CLIError(Exception):
     pass
 
 
+def _seed_range(text: str) -> list[int]:
+    """``START:STOP`` -> the reset seeds START..STOP-1."""
+    start, sep, stop = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected START:STOP, got {text!r}")
+    first, last = _non_negative_int(start), _non_negative_int(stop)
+    if last <= first:
+        raise argparse.ArgumentTypeError(f"STOP must exceed START, got {text!r}")
+    return list(range(first, last))
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text.replace("_", ""))
@@ -81,6 +92,13 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("env_id")
     e.add_argument("--episodes", type=_positive_int, default=100, help="episodes per seed")
     e.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0])
+    e.add_argument(
+        "--reset-seeds",
+        type=_seed_range,
+        default=None,
+        metavar="START:STOP",
+        help="one episode per reset seed START..STOP-1 instead of --seeds/--episodes",
+    )
     e.add_argument("--compare", nargs="*", default=[], help="more checkpoints/baselines in the same table")
     e.add_argument("--output", default=None, help="directory for evaluation.md / evaluation.csv")
     e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an env field")
@@ -210,7 +228,13 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             name, policy = load_policy(p, args.env_id)
             results.append(
                 evaluate_policy(
-                    args.env_id, policy, args.seeds, args.episodes, env_config=config_for(p), name=name
+                    args.env_id,
+                    policy,
+                    args.seeds,
+                    args.episodes,
+                    env_config=config_for(p),
+                    name=name,
+                    reset_seeds=args.reset_seeds,
                 )
             )
         print(results_table(results), end="")

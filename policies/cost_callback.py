@@ -35,34 +35,26 @@ def episode_cost(chunks: list[Any], cost_key: str = "cost") -> float:
 
 
 def episode_metrics(final_info: dict[str, Any] | None) -> dict[str, float]:
-    """Per-episode metrics from an episode's final info, for both env families (and both their shells).
+    """Per-episode metrics from an episode's final info: its ``"episode"`` record, which every shell of both
+    env families writes (:mod:`crowdgrid.envs.infos`, the grid core's ``episode_records``).
 
-    The record is ``final_info["episode"]`` (gymnasium / PettingZoo shells) or ``final_info`` itself
-    (VectorEnv infos after ``DictInfoToList``). Keys read:
-
-    * ``success`` (grid and crowd);
-    * ``collisions``: the grid world's count of collisions in the episode; for the crowd env, whose record
-      has the boolean outcome ``collision`` instead (a collision ends the episode), 0 or 1. The grid's
-      *per-step* ``collision`` flag is never used: its records always carry ``collisions``;
-    * ``masked_moves`` and ``illegal`` (grid only; ``illegal`` = collisions + masked moves if absent).
-
-    Keys an env does not provide are left out (e.g. no ``illegal`` for the continuous crowd env).
+    ``success``; ``collisions`` (the grid record's count, or the crowd record's boolean ``collision``, as a
+    collision ends a crowd episode); and, from the grid record, ``masked_moves`` and ``illegal``. Keys an
+    env's record lacks are left out; an info without a record gives ``{}``.
     """
-    info = final_info or {}
-    record = info.get("episode") if isinstance(info.get("episode"), dict) else info
+    record = (final_info or {}).get("episode")
+    if not isinstance(record, dict):
+        return {}
     values: dict[str, float] = {}
     if "success" in record:
         values["success"] = float(record["success"])
     if "collisions" in record:
         values["collisions"] = float(record["collisions"])
-    elif "collision" in record and ("outcome" in record or "event" in record or "timeout" in record):
-        values["collisions"] = float(bool(record["collision"]))  # crowd episode outcome
-    if "masked_moves" in record:
-        values["masked_moves"] = float(record["masked_moves"])
-    if "illegal" in record:
-        values["illegal"] = float(record["illegal"])
-    elif "collisions" in record and "masked_moves" in record:
-        values["illegal"] = float(record["collisions"]) + float(record["masked_moves"])
+    elif "collision" in record:
+        values["collisions"] = float(bool(record["collision"]))
+    for key in ("masked_moves", "illegal"):
+        if key in record:
+            values[key] = float(record[key])
     return values
 
 

@@ -9,7 +9,7 @@
   :data:`COST_ADVANTAGES` and :data:`COST_VALUE_TARGETS`.
 * :class:`TruncationsAsTerminal` (installed by :func:`install_truncations_as_terminal` from the learner
   setting ``truncation_as_terminal``): env-truncated episodes become terminated ones for both the reward and
-  the cost GAE.
+  the cost GAE (the one truncation-as-terminal mechanism of the stack).
 """
 
 from __future__ import annotations
@@ -37,8 +37,6 @@ __all__ = [
 
 COST_ADVANTAGES = "cost_advantages"
 COST_VALUE_TARGETS = "cost_value_targets"
-TRUNCATION_KEY = "_crowdgrid_env_truncated"
-"""``shared_data`` key: which chunks the env truncated (set by :class:`RecordEnvTruncations`)."""
 
 
 def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") -> np.ndarray:
@@ -51,18 +49,6 @@ def row_costs(infos: list[dict[str, Any]], length: int, cost_key: str = "cost") 
         raise ValueError(f"expected {length + 1} infos for a chunk of {length} rows, got {len(infos)}")
     costs = [float((i or {}).get(cost_key, 0.0)) for i in infos[1:length]] + [0.0]
     return np.asarray(costs, dtype=np.float32)
-
-
-class RecordEnvTruncations(ConnectorV2):
-    """Records which chunks the *env* truncated (``AddOneTsToEpisodesAndTruncate`` marks every cut chunk)."""
-
-    def __call__(self, *, rl_module, batch, episodes, shared_data=None, **kwargs):
-        if shared_data is not None:
-            shared_data[TRUNCATION_KEY] = {
-                id(e): bool(e.is_truncated)
-                for e in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False)
-            }
-        return batch
 
 
 class TruncationsAsTerminal(ConnectorV2):
@@ -103,19 +89,16 @@ class CostGAE(ConnectorV2):
         lambda_: float,
         cost_key: str = "cost",
         standardize: bool = False,
-        truncation_as_terminal: bool = False,
     ) -> None:
         super().__init__(input_observation_space, input_action_space)
         self.gamma = float(gamma)
         self.lambda_ = float(lambda_)
         self.cost_key = cost_key
         self.standardize = bool(standardize)
-        self.truncation_as_terminal = bool(truncation_as_terminal)
         self._to_tensor: NumpyToTensor | None = None
 
     def __call__(self, *, rl_module, episodes, batch, shared_data=None, **kwargs):
         sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
-        env_truncated = (shared_data or {}).get(TRUNCATION_KEY, {})
         results: dict[str, dict[str, np.ndarray]] = {}
         device = None
         for module_id in list(batch.keys()):
@@ -140,12 +123,6 @@ class CostGAE(ConnectorV2):
             truncateds = unpad_data_if_necessary(lens, convert_to_numpy(mod_batch[Columns.TRUNCATEDS]))
             terminateds = np.asarray(terminateds, dtype=np.float32)
             truncateds = np.asarray(truncateds, dtype=np.float32)
-            if self.truncation_as_terminal:
-                ends = np.cumsum(lens) - 2  # the last real row of every chunk
-                for e, end in zip(eps, ends):
-                    if env_truncated.get(id(e), False):
-                        terminateds[end] = 1.0
-                        truncateds[end] = 0.0
             targets = compute_value_targets(
                 values=cost_values,
                 rewards=costs,

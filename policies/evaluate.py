@@ -6,7 +6,9 @@ A *policy* is anything with ``reset(seed=None)`` and ``act(observation)`` (grid 
 alone from a checkpoint (spec ``rllib.md`` §7) and acts greedily (argmax of the masked logits; the
 deterministic mean, rescaled to the Box bounds, for continuous actions); stateful modules carry their state.
 
-Episode ``k`` of base seed ``s`` is reset with seed ``s + k``, so every policy sees the same episodes.
+Episode ``k`` of base seed ``s`` is reset with the seed :func:`crowdgrid.envs.evaluation.episode_seeds`
+derives from ``SeedSequence([s, k])`` (the one episode-seed schedule of both env families), so every policy
+sees the same episodes; ``reset_seeds=`` gives the reset seeds explicitly instead.
 
 * Grid world: per episode the env's final ``info["episode"]`` (success, steps, collisions, masked_moves,
   illegal, return) plus the summed ``info["cost"]``; summary: success (Wilson interval), steps to connect
@@ -21,13 +23,14 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from crowdgrid.envs.evaluation import episode_seeds
 from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, format_table, mean_ci, proportion_ci
 from crowdgrid.policies.pretrained import info as pretrained_info
@@ -36,7 +39,6 @@ from crowdgrid.policies.pretrained import resolve as resolve_pretrained
 __all__ = [
     "EvalResult",
     "ModulePolicy",
-    "episode_seeds",
     "evaluate_policy",
     "find_module_dir",
     "load_policy",
@@ -51,13 +53,6 @@ __all__ = [
 
 GRID_BASELINES = ("shortest-path", "random")
 CROWD_BASELINES = ("orca", "sf")
-
-
-def episode_seeds(seeds: Iterable[int], episodes: int) -> list[int]:
-    """Reset seeds: ``episodes`` consecutive seeds from each base seed (``s, s+1, …, s+episodes-1``)."""
-    if int(episodes) < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    return [int(s) + k for s in seeds for k in range(int(episodes))]
 
 
 # --- policies ---
@@ -328,18 +323,25 @@ def evaluate_policy(
     env_config: Mapping[str, Any] | None = None,
     name: str | None = None,
     env_factory: Callable[[], Any] | None = None,
+    reset_seeds: Sequence[int] | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` episodes per base seed and summarise them for the env's family."""
+    """Run ``episodes`` episodes per base seed and summarise them for the env's family.
+
+    ``reset_seeds``: play exactly one episode per listed reset seed instead (``seeds`` and ``episodes`` are
+    then ignored), e.g. to replay results recorded with another seed schedule.
+    """
     spec = get_spec(env_id)
     label = name or getattr(policy, "name", None) or type(policy).__name__
-    if spec.family == "crowd" and env_factory is None:
+    if spec.family == "crowd" and env_factory is None and reset_seeds is None:
         from crowdgrid.envs.evaluation import evaluate as crowd_evaluate
 
         res = crowd_evaluate(env_id, policy, episodes, tuple(seeds), name=label, **dict(env_config or {}))
         return EvalResult(label, env_id, spec.family, records=list(res.records), summary=dict(res.summary))
     env = env_factory() if env_factory is not None else _make_eval_env(env_id, env_config)
     try:
-        records = run_episodes(env, policy, episode_seeds(seeds, episodes))
+        if reset_seeds is None:
+            reset_seeds = [seed for _, seed in episode_seeds(tuple(seeds), episodes)]
+        records = run_episodes(env, policy, [int(s) for s in reset_seeds])
     finally:
         env.close()
     if spec.family == "crowd":

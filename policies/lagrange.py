@@ -38,7 +38,6 @@ LAGRANGE_DEFAULTS: dict[str, Any] = {
     "cost_window": 32,  # N_win: episodes in the mean episode cost J_c
     "cost_key": "cost",  # infos key of the per-step cost
     "standardize_cost_adv": False,  # True: standardise Ã_c like the seed (default: centre only, OmniSafe)
-    "cost_truncation_as_terminal": False,  # True: no cost bootstrap at env truncation (seed)
     "truncation_as_terminal": False,  # True: no reward *and* cost bootstrap at env truncation (seed)
     # Learner settings of both algorithms (PPO and PPO-Lagrangian), from the preset:
     "value_clip": None,  # ε_v of the seed's clipped value loss (policies/ppo_loss.py); None: RLlib's loss

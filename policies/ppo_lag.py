@@ -14,9 +14,10 @@ Four parts:
    ``infos["cost"]`` (the cost of action *t* is in ``infos[t + 1]``; the phantom bootstrap row of
    ``AddOneTsToEpisodesAndTruncate`` gets 0), cost values under ``no_grad``, then
    δᶜ_t = c_t + γ(1 − term_t)V_c(s_{t+1}) − V_c(s_t), Aᶜ_t = δᶜ_t + γλ(1 − done_t)Aᶜ_{t+1}, R_c = Aᶜ + V_c.
-   Truncations bootstrap (``cost_truncation_as_terminal=True`` treats env truncations as terminal, as the
-   seed does). Cost advantages are only centred (OmniSafe); ``standardize_cost_adv=True`` standardises them
-   (seed). Columns ``cost_advantages`` and ``cost_value_targets``.
+   Truncations bootstrap unless the learner setting ``truncation_as_terminal`` (the seed's choice) makes
+   them terminal for both GAEs (:class:`~crowdgrid.policies.cost_connectors.TruncationsAsTerminal`). Cost
+   advantages are only centred (OmniSafe); ``standardize_cost_adv=True`` standardises them (seed). Columns
+   ``cost_advantages`` and ``cost_value_targets``.
 3. :class:`PPOLagLearner`: advantages Â = (Ã_r − λ·Ã_c)/(1 + λ) with λ detached, PPO's clipped loss, plus
    ``cvf_coeff · masked_mean((V_c − R_c)²)``; logs ``cvf_loss`` and ``lagrange_multiplier``.
 4. **λ** lives in the learner state (``get_state()["lagrange"]``, so it survives checkpoints) and is updated

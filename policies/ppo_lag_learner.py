@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
-from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate, GeneralAdvantageEstimation
+from ray.rllib.connectors.learner import GeneralAdvantageEstimation
 from ray.rllib.core import ALL_MODULES
 from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
@@ -23,7 +23,6 @@ from crowdgrid.policies.cost_connectors import (
     COST_ADVANTAGES,
     COST_VALUE_TARGETS,
     CostGAE,
-    RecordEnvTruncations,
     install_truncations_as_terminal,
 )
 from crowdgrid.policies.fast_learner import FusedGradientsMixin, adam
@@ -55,11 +54,8 @@ class PPOLagLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
                     lambda_=self.config.lambda_,
                     cost_key=self.lagrange_settings["cost_key"],
                     standardize=self.lagrange_settings["standardize_cost_adv"],
-                    truncation_as_terminal=self.lagrange_settings["cost_truncation_as_terminal"],
                 ),
             )
-            if self.lagrange_settings["cost_truncation_as_terminal"]:
-                self._learner_connector.insert_before(AddOneTsToEpisodesAndTruncate, RecordEnvTruncations())
         install_truncations_as_terminal(self)
         install_old_values(self)
 
@@ -100,10 +96,6 @@ class PPOLagLearner(FusedGradientsMixin, SeedValueClipMixin, PPOTorchLearner):
         self.metrics.log_value((ALL_MODULES, "lagrange_multiplier"), lam, window=1)
         if jc is not None:
             self.metrics.log_value((ALL_MODULES, "cost_window_mean"), float(jc), window=1)
-
-    def update_lagrange(self, mean_episode_cost: float | None) -> float:
-        """Update λ from J_c outside ``update()`` (the 'simpler alternative' of spec §5); returns λ."""
-        return self.lagrange.update(mean_episode_cost)
 
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
         if COST_ADVANTAGES not in batch:

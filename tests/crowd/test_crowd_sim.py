@@ -133,7 +133,7 @@ def test_vector_env_next_step_autoreset():
     obs, _ = env.reset(seed=5)
     for _ in range(3):
         obs, rew, term, trunc, info = env.step(np.zeros((2, 2)))
-    assert trunc.all() and "_steps" in info and info["steps"].tolist() == [3, 3]
+    assert trunc.all() and info["_episode"].all() and info["episode"]["steps"].tolist() == [3, 3]
     obs, rew, term, trunc, info = env.step(np.full((2, 2), np.nan))  # actions ignored on the reset step
     assert (rew == 0).all() and not term.any() and not trunc.any()
     assert env.core_state.step_count.tolist() == [0, 0]

@@ -123,9 +123,16 @@ def test_vector_env_spaces_and_infos(env_id):
         assert infos["cost"].shape == (5,) and infos["cost"].dtype == np.float32
         if (term | trunc).any():
             done = term | trunc
-            for key in ("success", "steps", "collisions", "masked_moves", "return"):
-                np.testing.assert_array_equal(infos["_" + key], done)
-            assert (infos["steps"][done] >= 1).all()
+            np.testing.assert_array_equal(infos["_episode"], done)
+            assert set(infos["episode"]) == {
+                "success",
+                "steps",
+                "collisions",
+                "masked_moves",
+                "illegal",
+                "return",
+            }
+            assert (infos["episode"]["steps"][done] >= 1).all()
             ended += int(done.sum())
     assert ended > 0
 

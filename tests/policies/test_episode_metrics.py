@@ -52,7 +52,7 @@ def test_grid_vector_episode_reports_collision_count_and_illegal():
         assert got["episode_collisions"] == steps_collided  # the episode count, not the last step's flag
         assert got["episode_masked_moves"] == steps_masked
         assert got["episode_illegal"] == steps_collided + steps_masked
-        assert got["episode_success"] == float(trace[-1]["success"])
+        assert got["episode_success"] == float(trace[-1]["episode"]["success"])
         assert got["episode_cost"] == pytest.approx(sum(float(i["cost"]) for i in trace[1:]))
         found = found or (steps_collided > 0 and not trace[-1].get("collision", False))
     assert found, "no episode with a collision before its last step (the case the last-step flag gets wrong)"
@@ -67,8 +67,8 @@ def test_crowd_vector_episode_reports_collision_outcome(toward_humans):
     action = np.array([1.0, 0.0]) if toward_humans else np.zeros(2)
     trace = _vector_episode(env, lambda obs: np.tile(action, (2, 1)))
     got = _run_callback(trace)
-    assert got["episode_collisions"] == float(trace[-1]["collision"])
-    assert got["episode_success"] == float(trace[-1]["success"])
+    assert got["episode_collisions"] == float(trace[-1]["episode"]["collision"])
+    assert got["episode_success"] == float(trace[-1]["episode"]["success"])
     assert "episode_illegal" not in got and "episode_masked_moves" not in got
     if toward_humans:
         assert trace[-1]["event"] == "collision" and got["episode_collisions"] == 1.0

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from tiny_grid import TinyGridEnv
 
-from crowdgrid.policies.evaluate import episode_seeds, results_table, run_episodes, summarize_grid
+from crowdgrid.envs.evaluation import episode_seeds
+from crowdgrid.policies.evaluate import results_table, run_episodes, summarize_grid
 
 GRID = "crowdgrid/ConstructionSite-v0"
 
@@ -66,10 +67,18 @@ def test_summarize_grid_on_hand_built_episodes():
     assert summarize_grid(no_illegal)["illegal_per_episode"].mean == pytest.approx(0.75)
 
 
-def test_episode_seeds():
-    assert episode_seeds([0, 100], 3) == [0, 1, 2, 100, 101, 102]
-    with pytest.raises(ValueError, match="episodes"):
-        episode_seeds([0], 0)
+def test_both_families_use_the_one_episode_seed_schedule(monkeypatch):
+    """The grid path of ``evaluate_policy`` resets with the seeds of ``envs.evaluation.episode_seeds``;
+    ``reset_seeds=`` replays an explicit list instead."""
+    from crowdgrid.policies import evaluate as ev
+
+    played = []
+    monkeypatch.setattr(ev, "_make_eval_env", lambda env_id, config: TinyGridEnv())
+    monkeypatch.setattr(ev, "run_episodes", lambda env, policy, seeds: played.append(list(seeds)) or [])
+    monkeypatch.setattr(ev, "summarize_grid", lambda records: {})
+    ev.evaluate_policy("crowdgrid/ConstructionSite-v0", _Greedy(), (0, 100), 3)
+    ev.evaluate_policy("crowdgrid/ConstructionSite-v0", _Greedy(), reset_seeds=range(10, 13))
+    assert played == [[e for _, e in episode_seeds((0, 100), 3)], [10, 11, 12]]
 
 
 class _Greedy:
@@ -92,8 +101,9 @@ class _Greedy:
 
 def test_run_episodes_same_seeds_same_records_and_table():
     env = TinyGridEnv()
-    a = run_episodes(env, _Greedy(), episode_seeds([0], 20))
-    b = run_episodes(TinyGridEnv(), _Greedy(), episode_seeds([0], 20))
+    seeds = [e for _, e in episode_seeds([0], 20)]
+    a = run_episodes(env, _Greedy(), seeds)
+    b = run_episodes(TinyGridEnv(), _Greedy(), seeds)
     assert a == b
     s = summarize_grid(a)
     assert s["success"].mean == 1.0 and s["illegal_per_episode"].mean == 0.0

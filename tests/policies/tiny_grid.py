@@ -128,7 +128,12 @@ class TinyGridVectorEnv(VectorEnv):
                     has_ep[i] = True
             obs.append(o)
         self._done = term | trunc
-        infos = {"cost": cost, "_cost": np.ones(self.num_envs, bool), "success": success, "_success": has_ep}
+        infos = {
+            "cost": cost,
+            "_cost": np.ones(self.num_envs, bool),
+            "episode": {"success": success},
+            "_episode": has_ep,
+        }
         return self._stack(obs), rew, term, trunc, infos
 
 
