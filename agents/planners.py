@@ -14,7 +14,7 @@ robot policies do (``crowd.md`` §6.5):
   :mod:`crowdgrid.agents.social_force`) with the robot as the only computed agent.
 
 Reference options (issue 3; measured effects in the README's crowd *Baselines* section and
-``examples/crowd_baseline_hypotheses.py``): ``perception`` (:data:`PERCEPTIONS`: the visible humans by
+``tools/crowd_baseline_hypotheses.py``): ``perception`` (:data:`PERCEPTIONS`: the visible humans by
 default, CrowdNav++'s ``last_human_states`` memory — what the reference robots are handed in
 ``CrowdSimVarNum.step``: ``self.robot.act(self.last_human_states)`` — or everyone), and for ORCA
 ``max_neighbors=None`` (all), ``human_velocities`` and ``frozen_radii`` (CrowdNav's ``ORCA.predict`` keeps

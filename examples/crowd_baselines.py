@@ -11,7 +11,7 @@ CrowdNav++ robots on ``last_human_states``, ORCA with frozen simulator radii). T
 per episode, the distance from the robot's final position to the next episode's start (the last episode
 wraps to the first): CrowdNav++'s ``test.py`` sums ``‖last_pos − obs.robot_node[:2]‖`` after every step of
 an auto-resetting vector env, so its final term is that jump; compare the paper's PL with ``PL+jump``
-(see ``examples/crowd_baseline_hypotheses.py``). The parity table checks spec §8.5's ±4 points on
+(see ``tools/crowd_baseline_hypotheses.py``). The parity table checks spec §8.5's ±4 points on
 SR / CR / TR.
 
 Usage::

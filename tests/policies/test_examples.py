@@ -76,7 +76,7 @@ def test_ship_pretrained_writes_the_compact_training_curve(tmp_path):
     import csv
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("ship_pretrained", ROOT / "examples" / "ship_pretrained.py")
+    spec = importlib.util.spec_from_file_location("ship_pretrained", ROOT / "tools" / "ship_pretrained.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     row = {k: "1.0" for k in mod.SHIPPED_COLUMNS}

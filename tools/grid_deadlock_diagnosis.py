@@ -10,7 +10,7 @@ forever), reset seeds ``seed0 … seed0 + episodes - 1`` (the evaluation seeds o
 
 Usage::
 
-    .venv/bin/python examples/grid_deadlock_diagnosis.py runs/grid-1m/checkpoints/final --episodes 1000
+    .venv/bin/python tools/grid_deadlock_diagnosis.py runs/grid-1m/checkpoints/final --episodes 1000
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ SR / CR / TR [%], NT [s], PL [m] with 95 % intervals (:mod:`crowdgrid.envs.stats
 
 Usage::
 
-    python examples/crowd_baseline_hypotheses.py --episodes 200 --variants orca orca-m20 orca-memory
-    python examples/crowd_baseline_hypotheses.py --list
+    python tools/crowd_baseline_hypotheses.py --episodes 200 --variants orca orca-m20 orca-memory
+    python tools/crowd_baseline_hypotheses.py --list
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 (``ModulePolicy(explore=True)``, its torch generator reseeded with each episode's reset seed) on the same
 reset seeds, in one table with 95 % intervals.
 
-    .venv/bin/python examples/grid_evaluate_sampled.py runs/grid-v3-s0/checkpoints/final \\
+    .venv/bin/python tools/grid_evaluate_sampled.py runs/grid-v3-s0/checkpoints/final \\
         --episodes 1000 --seeds 10000 --set egocentric=7
 """
 
