@@ -6,8 +6,10 @@ free cell next to the object, with probability ``p_h`` a random move instead).
 
 Deviation (documented, equivalent): on a 4-connected unit-cost grid A* with an exact heuristic expands only
 cells on a shortest path, so instead of calling ``networkx.astar_path`` every step (24-240 us a call) we
-compute, once per site, the exact distance field to the target set with a breadth-first search and let the
-worker descend it. A blocked next hop is re-planned locally: the worker takes another neighbour that is
+compute the exact distance field to the target set with a breadth-first search and let the worker descend
+it. Fields are built on demand, one (H, W) int16 array per object cell, and kept in a small per-state LRU
+(:mod:`crowdgrid.gridworld.fields`), so memory is O(H * W) per cached cell instead of a (H * W)^2 table.
+A blocked next hop is re-planned locally: the worker takes another neighbour that is
 also one step closer, and waits if every such neighbour is occupied. Cells are ``(x, y)``, arrays ``[y, x]``.
 """
 
@@ -16,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["DX", "DY", "UNREACHABLE", "bfs_field", "descend", "human_table"]
+__all__ = ["DX", "DY", "UNREACHABLE", "bfs_field", "descend", "human_field"]
 
 UNREACHABLE = np.int16(32767)
 """Distance value of cells that cannot reach the target set."""
@@ -87,27 +89,23 @@ def descend(field: np.ndarray, x: int, y: int, bx0: int, by0: int, bx1: int, by1
 
 
 @njit(cache=True)
-def human_table(free: np.ndarray, object_cells: np.ndarray) -> np.ndarray:
-    """Distance fields of the human for every candidate object cell.
+def human_field(free: np.ndarray, ox: int, oy: int, passable: np.ndarray, out: np.ndarray) -> None:
+    """Distance field of the human for an object at ``(ox, oy)``: BFS to the free cells 4-adjacent to it.
 
     Args:
         free: (H, W) uint8, 1 = not a wall / static clutter.
-        object_cells: (K, 2) int64 ``(x, y)`` cells the object may occupy.
-
-    Returns:
-        (H * W, H, W) int16: row ``y * W + x`` is the distance to the nearest free cell 4-adjacent to an
-        object at ``(x, y)`` (the object cell itself blocked); rows of other cells are ``UNREACHABLE``.
+        ox, oy: object cell; it is blocked while the field is built.
+        passable: (H, W) uint8 scratch, overwritten (left equal to ``free``).
+        out: (H, W) int16, overwritten; cells that cannot reach the object get ``UNREACHABLE``.
     """
     H, W = free.shape
-    table = np.full((H * W, H, W), 32767, dtype=np.int16)
-    passable = free.copy()
+    for y in range(H):
+        for x in range(W):
+            passable[y, x] = free[y, x]
+    passable[oy, ox] = 0
     sources = np.empty((4, 2), dtype=np.int64)
-    for k in range(object_cells.shape[0]):
-        ox, oy = object_cells[k, 0], object_cells[k, 1]
-        passable[oy, ox] = 0
-        for a in range(4):
-            sources[a, 0] = ox + DX[a]
-            sources[a, 1] = oy + DY[a]
-        bfs_field(passable, sources, table[oy * W + ox])
-        passable[oy, ox] = free[oy, ox]
-    return table
+    for a in range(4):
+        sources[a, 0] = ox + DX[a]
+        sources[a, 1] = oy + DY[a]
+    bfs_field(passable, sources, out)
+    passable[oy, ox] = free[oy, ox]

@@ -1,11 +1,12 @@
-"""ASCII layouts, the networkx grid graph, and the static site (walls + shortest-path tables).
+"""ASCII layouts, the networkx grid graph, and the static site (walls, item cells, valid object cells).
 
 Layout characters: ``#`` wall (or static clutter: pallets, holes), ``.`` free, ``R`` robot, ``H`` human,
 ``O`` obstacle start, ``B`` object (box), ``G`` goal. Items that are not drawn are placed at random in
 ``reset``. Rows may be indented; blank lines are ignored.
 
 ``networkx`` builds and checks the grid graph (connected components, reachability of fixed items and
-waypoints) once per site; the step loop only reads the BFS tables built here.
+waypoints) once per site; the distance fields the step loop reads are built on demand per object cell
+(:mod:`crowdgrid.gridworld.fields`).
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
-from crowdgrid.agents.astar_human import human_table
-from crowdgrid.agents.waypoint_obstacle import obstacle_table
+from crowdgrid.agents.astar_human import human_field
+from crowdgrid.agents.waypoint_obstacle import obstacle_fields
 from crowdgrid.gridworld.config import GridConfig
 from crowdgrid.gridworld.state import ITEM_ORDER, GridSite
 
@@ -156,29 +157,7 @@ def build_site(config: GridConfig) -> GridSite:
         object_candidates = [fixed["object"]]
     else:
         object_candidates = sorted(c for c in anchor if c not in taken and c not in wp_cells)
-    free = (1 - walls).astype(np.uint8)
-    obj_arr = np.asarray(object_candidates, dtype=np.int64).reshape(-1, 2)
-    htable = human_table(free, obj_arr)
-    otable = obstacle_table(free, obj_arr, waypoints) if obstacle_on else np.zeros((1, 1, 1, 1), np.int16)
-
-    ok = []
-    for cell in object_candidates:
-        x, y = cell
-        field = htable[y * width + x]
-        if not any(
-            0 <= nx_ < width and 0 <= ny < height and not walls[ny, nx_] for nx_, ny in _neighbours(cell)
-        ):
-            continue
-        if any(n in fixed and fixed[n] == cell for n in ("robot", "human", "obstacle", "goal")):
-            continue
-        if any(n in fixed and field[fixed[n][1], fixed[n][0]] >= 32767 for n in ("robot", "human")):
-            continue
-        if obstacle_on:
-            wfield = otable[y * width + x]
-            route = [fixed["obstacle"], *[tuple(map(int, w)) for w in waypoints]]
-            if any(wfield[k % len(waypoints), a[1], a[0]] >= 32767 for k, a in enumerate(route[:-1])):
-                continue
-        ok.append(cell)
+    ok = _reachable_object_cells(walls, graph, fixed, object_candidates, waypoints, obstacle_on)
     if not ok:
         where = f" at {fixed['object']}" if "object" in fixed else ""
         who = (
@@ -200,9 +179,63 @@ def build_site(config: GridConfig) -> GridSite:
         object_cells=np.asarray(ok, dtype=np.int64).reshape(-1, 2),
         fixed=fixed_arr,
         waypoints=waypoints,
-        human_table=htable,
-        obstacle_table=otable,
+        obstacle_on=obstacle_on,
     )
+
+
+def _reachable_object_cells(
+    walls: np.ndarray,
+    graph: nx.Graph,
+    fixed: dict[str, tuple[int, int]],
+    candidates: list[tuple[int, int]],
+    waypoints: np.ndarray,
+    obstacle_on: bool,
+) -> list[tuple[int, int]]:
+    """The candidate object cells with a free neighbour, off the fixed items, whose blocking keeps the
+    fixed robot / human able to reach one of its free neighbours and every patrol leg connected.
+
+    Removing a cell that is not an articulation point of the grid graph changes no reachability between
+    the other cells, so only cut cells (and cells on the patrol route) need their own BFS fields; the rest
+    are decided by the connected components. This keeps the check O(H * W) on open sites.
+    """
+    height, width = walls.shape
+    free = (1 - walls).astype(np.uint8)
+    walkers = [fixed[n] for n in ("robot", "human") if n in fixed]
+    route = [fixed["obstacle"], *[tuple(map(int, w)) for w in waypoints]] if obstacle_on else []
+    exact_cells: set[tuple[int, int]] = set()
+    component: dict[tuple[int, int], int] = {}
+    if walkers or obstacle_on:
+        exact_cells = set(nx.articulation_points(graph)) | set(route)
+        for i, comp in enumerate(nx.connected_components(graph)):
+            for node in comp:
+                component[node] = i
+    scratch = np.empty((height, width), dtype=np.uint8)
+    hfield = np.empty((height, width), dtype=np.int16)
+    ofield = np.empty((max(1, len(waypoints)), height, width), dtype=np.int16)
+    ok = []
+    for cell in candidates:
+        x, y = cell
+        if not any(
+            0 <= nx_ < width and 0 <= ny < height and not walls[ny, nx_] for nx_, ny in _neighbours(cell)
+        ):
+            continue
+        if any(n in fixed and fixed[n] == cell for n in ("robot", "human", "obstacle", "goal")):
+            continue
+        if cell not in exact_cells:
+            if any(component.get(w) != component.get(cell) for w in walkers):
+                continue
+            ok.append(cell)  # patrol legs: connected in the graph (checked), and so without this cell
+            continue
+        if walkers:
+            human_field(free, x, y, scratch, hfield)
+            if any(hfield[w[1], w[0]] >= 32767 for w in walkers):
+                continue
+        if obstacle_on:
+            obstacle_fields(free, x, y, waypoints, scratch, ofield)
+            if any(ofield[k % len(waypoints), a[1], a[0]] >= 32767 for k, a in enumerate(route[:-1])):
+                continue
+        ok.append(cell)
+    return ok
 
 
 _CACHE: OrderedDict[tuple, GridSite] = OrderedDict()

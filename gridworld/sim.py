@@ -42,6 +42,7 @@ from numba import njit
 from crowdgrid.agents.astar_human import DX, DY, bfs_field, descend
 from crowdgrid.agents.waypoint_obstacle import patrol_target
 from crowdgrid.gridworld.config import GridConfig
+from crowdgrid.gridworld.fields import acquire
 from crowdgrid.gridworld.layouts import site_for
 from crowdgrid.gridworld.masks import _free, robot_mask_bits, write_masks
 from crowdgrid.gridworld.state import (
@@ -110,8 +111,10 @@ def _randint(rng: np.ndarray, b: int, n: int) -> int:
 
 
 @njit(cache=True)
-def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, params) -> None:
+def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, fields, params) -> None:
     W = walls.shape[1]
+    fields.slot[b] = -1  # the last episode's fields may be evicted now
+    slot = -1
     ints[b, :] = 0
     floats[b, :] = 0.0
     if params[OBSTACLE_ON] > 0:
@@ -126,7 +129,8 @@ def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, 
         else:
             k = _randint(rng, b, object_cells.shape[0])
             bx, by = object_cells[k, 0], object_cells[k, 1]
-        field = htable[by * W + bx]
+        slot = acquire(fields, bx, by)
+        field = fields.human[slot]
         ok = True
         if fixed[0, 0] >= 0:
             rx, ry = fixed[0, 0], fixed[0, 1]
@@ -181,6 +185,7 @@ def _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, 
     ints[b, BX], ints[b, BY] = bx, by
     ints[b, GX], ints[b, GY] = gx, gy
     ints[b, OBJECT_CELL0] = by * W + bx
+    fields.slot[b] = slot
     if abs(hx - bx) + abs(hy - by) == 1:
         ints[b, HUMAN_CONNECTED] = 1
 
@@ -225,9 +230,7 @@ def _transport_field(walls, ints, b, out) -> None:
 
 
 @njit(cache=True)
-def _step_one(
-    b, ints, floats, rng, hfield, tfield, walls, waypoints, htable, otable, params, actions, reward, cost
-):
+def _step_one(b, ints, floats, rng, hfield, tfield, walls, waypoints, fields, params, actions, reward, cost):
     r = params[R_STEP]
     c = 0.0
     ints[b, STEP_COLLISION] = 0
@@ -275,7 +278,7 @@ def _step_one(
                 if replanned:
                     d = descend(hfield[b], hx, hy, rx, ry, ox, oy)
                 else:
-                    d = descend(htable[ints[b, OBJECT_CELL0]], hx, hy, rx, ry, ox, oy)
+                    d = descend(fields.human[fields.slot[b]], hx, hy, rx, ry, ox, oy)
                 if d < 4:
                     tx, ty = hx + DX[d], hy + DY[d]
                     if (tx == rx and ty == ry) or (tx == ox and ty == oy):
@@ -334,7 +337,7 @@ def _step_one(
                 ints[b, OBSTACLE_RANDOM] += 1
                 d = _randint(rng, b, 5)
             else:
-                d = descend(otable[ints[b, OBJECT_CELL0], wp], ox, oy, rx, ry, hx, hy)
+                d = descend(fields.obstacle[fields.slot[b], wp], ox, oy, rx, ry, hx, hy)
         if d < 4:
             tx, ty = ox + DX[d], oy + DY[d]
             if not _free(walls, tx, ty) or (tx == bx and ty == by) or (tx == hx and ty == hy):
@@ -411,7 +414,7 @@ def _step_one(
 
 @njit(cache=True)
 def step_batch(
-    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
+    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, fields, params,
     actions, reward, cost, autoreset,
 ):  # fmt: skip
     """Advance every env one step. Finished envs are reset instead when ``autoreset`` (reward 0, cost 0),
@@ -421,7 +424,7 @@ def step_batch(
             reward[b] = 0.0
             cost[b] = 0.0
             if autoreset:
-                _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, params)
+                _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, fields, params)
             continue
         _step_one(
             b,
@@ -432,8 +435,7 @@ def step_batch(
             tfield,
             walls,
             waypoints,
-            htable,
-            otable,
+            fields,
             params,
             actions,
             reward,
@@ -442,11 +444,11 @@ def step_batch(
 
 
 @njit(cache=True)
-def reset_batch(ints, floats, rng, walls, cells, object_cells, fixed, htable, params, mask) -> None:
+def reset_batch(ints, floats, rng, walls, cells, object_cells, fixed, fields, params, mask) -> None:
     """Reset the envs where ``mask`` (B,) is true, drawing the placement from their own streams."""
     for b in range(ints.shape[0]):
         if mask[b]:
-            _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, htable, params)
+            _reset_one(b, ints, floats, rng, walls, cells, object_cells, fixed, fields, params)
 
 
 @njit(cache=True)
@@ -492,12 +494,12 @@ def crop(obs, ints, radius, out) -> None:
 
 @njit(cache=True)
 def step_observe(
-    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable, params,
+    ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, fields, params,
     actions, reward, cost, autoreset, base, obs, masks, flags,
 ):  # fmt: skip
     """:func:`step_batch`, then the observations and masks of every env (one dispatch per step)."""
     step_batch(
-        ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, htable, otable,
+        ints, floats, rng, hfield, tfield, walls, cells, object_cells, fixed, waypoints, fields,
         params, actions, reward, cost, autoreset,
     )  # fmt: skip
     observe(ints, base, obs, flags)
@@ -564,7 +566,7 @@ class GridCore:
             mask = np.ones(self.num_envs, dtype=np.bool_)
         s, site = self.state, self.site
         reset_batch(
-            s.ints, s.floats, s.rng, site.walls, site.cells, site.object_cells, site.fixed, site.human_table,
+            s.ints, s.floats, s.rng, site.walls, site.cells, site.object_cells, site.fixed, s.fields,
             self.params, mask,
         )  # fmt: skip
         observe(s.ints, self.base, self.obs, self.flags)
@@ -576,7 +578,7 @@ class GridCore:
         s, site = self.state, self.site
         args = (
             s.ints, s.floats, s.rng, s.human_field, s.transport_field, site.walls, site.cells,
-            site.object_cells, site.fixed, site.waypoints, site.human_table, site.obstacle_table, self.params,
+            site.object_cells, site.fixed, site.waypoints, s.fields, self.params,
             self.actions, self.reward, self.cost, autoreset,
         )  # fmt: skip
         if observe_too:

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crowdgrid.gridworld.fields import FieldCache, copy_env, new_cache
+
 __all__ = ["COL", "GridSite", "GridState", "ITEM_ORDER", "NUM_FLOATS", "NUM_INTS"]
 
 ITEM_ORDER = ("robot", "human", "obstacle", "object", "goal")
@@ -32,7 +34,7 @@ HUMAN_DECISIONS = 20  # scripted human moves decided (while not connected)
 HUMAN_RANDOM = 21  # ... of which random (probability p_h)
 OBSTACLE_DECISIONS = 22
 OBSTACLE_RANDOM = 23
-OBJECT_CELL0 = 24  # y * W + x of the object at reset (row of the obstacle table)
+OBJECT_CELL0 = 24  # y * W + x of the object at reset (key of its distance fields)
 STEP_COLLISION = 25  # 1 if the robot collided this step
 STEP_MASKED = 26  # 1 if the robot's action this step was masked
 STEP_CONNECT = 27  # 1 if the robot connected this step
@@ -63,8 +65,7 @@ class GridSite:
     object_cells: np.ndarray  # (M, 2) int64 (x, y) valid object cells (reachable, waypoints kept reachable)
     fixed: np.ndarray  # (5, 2) int64 cells drawn in the layout, rows in ITEM_ORDER, -1 = random
     waypoints: np.ndarray  # (N, 2) int64 obstacle patrol cells
-    human_table: np.ndarray  # (H*W, H, W) int16 human distance [steps] to the object's free neighbours
-    obstacle_table: np.ndarray  # (H*W, N, H, W) int16 obstacle distance [steps] to each waypoint
+    obstacle_on: bool = False  # whether the waypoint obstacle is simulated
 
     @property
     def height(self) -> int:
@@ -85,6 +86,7 @@ class GridState:
     rng: np.ndarray  # (B,) uint64 SplitMix64 stream state of each env
     human_field: np.ndarray  # (B, H, W) int16 human distance [steps] after a re-plan (blocked path)
     transport_field: np.ndarray  # (B, H, W) int16 human distance to the goal in the transport phase
+    fields: FieldCache  # LRU of the human / obstacle distance fields per object cell, slot of each env
 
     @classmethod
     def allocate(cls, site: GridSite, num_envs: int, transport: bool) -> GridState:
@@ -98,6 +100,9 @@ class GridState:
             rng=np.zeros(num_envs, dtype=np.uint64),
             human_field=np.full((num_envs, site.height, site.width), 32767, dtype=np.int16),
             transport_field=np.full(shape, 32767, dtype=np.int16),
+            fields=new_cache(
+                site.walls, site.waypoints, site.obstacle_on, num_envs, int(site.object_cells.shape[0])
+            ),
         )
 
     @property
@@ -155,4 +160,5 @@ class GridState:
             rng=self.rng[index : index + 1].copy(),
             human_field=self.human_field[index : index + 1].copy(),
             transport_field=self.transport_field[min(index, self.transport_field.shape[0] - 1)][None].copy(),
+            fields=copy_env(self.fields, index),
         )

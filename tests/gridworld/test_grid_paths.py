@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import networkx as nx
+import numpy as np
 
+from crowdgrid.agents.astar_human import human_field
+from crowdgrid.agents.waypoint_obstacle import obstacle_fields
 from crowdgrid.gridworld.config import GridConfig
 from crowdgrid.gridworld.layouts import grid_graph, site_for
 
@@ -25,17 +28,21 @@ def test_human_and_obstacle_tables_match_networkx():
     waypoints = ((8, 1), (1, 7), (6, 5))
     site = site_for(GridConfig(layout=CLUTTERED, obstacle=True, waypoints=waypoints))
     graph = grid_graph(site.walls)
-    W = site.width
+    free = (1 - site.walls).astype(np.uint8)
+    scratch = np.empty_like(free)
     checked = 0
     for bx, by in site.object_cells[::3]:
         g = graph.copy()
         g.remove_node((bx, by))
         targets = [n for n in ((bx - 1, by), (bx + 1, by), (bx, by - 1), (bx, by + 1)) if n in g]
         human = nx.multi_source_dijkstra_path_length(g, targets)
-        field = site.human_table[by * W + bx]
+        field = np.empty(free.shape, np.int16)
+        human_field(free, int(bx), int(by), scratch, field)
+        ofields = np.empty((len(waypoints), *free.shape), np.int16)
+        obstacle_fields(free, int(bx), int(by), np.asarray(waypoints, np.int64), scratch, ofields)
         for k, w in enumerate(waypoints):
             obstacle = nx.single_source_shortest_path_length(g, w)
-            ofield = site.obstacle_table[by * W + bx, k]
+            ofield = ofields[k]
             for node in g.nodes:
                 x, y = node
                 assert ofield[y, x] == obstacle.get(node, 32767)
