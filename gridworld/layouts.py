@@ -4,9 +4,10 @@ Layout characters: ``#`` wall (or static clutter: pallets, holes), ``.`` free, `
 ``O`` obstacle start, ``B`` object (box), ``G`` goal. Items that are not drawn are placed at random in
 ``reset``. Rows may be indented; blank lines are ignored.
 
-``networkx`` builds and checks the grid graph (connected components, reachability of fixed items and
-waypoints) once per site; the distance fields the step loop reads are built on demand per object cell
-(:mod:`crowdgrid.gridworld.fields`).
+Connected components and articulation points of the free cells (one iterative Tarjan pass in Numba; the
+``networkx`` graph of :func:`grid_graph` is the reference the tests check it against) decide reachability
+of fixed items, waypoints and object cells once per site; the distance fields the step loop reads are
+built on demand per object cell (:mod:`crowdgrid.gridworld.fields`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+from numba import njit
 
 from crowdgrid.agents.astar_human import human_field
 from crowdgrid.agents.waypoint_obstacle import obstacle_fields
@@ -114,7 +116,8 @@ def build_site(config: GridConfig) -> GridSite:
     height, width = walls.shape
     if width < 3 or height < 3:
         raise ValueError(f"grid too small: layout is {width}x{height}, need at least 3x3")
-    graph = grid_graph(walls)
+    free = (1 - walls).astype(np.uint8)
+    labels, cut = free_cell_structure(free)  # (H, W) component label (-1 wall), articulation cells
     fixed = dict(layout.fixed)
     obstacle_on = config.obstacle_on
 
@@ -128,37 +131,48 @@ def build_site(config: GridConfig) -> GridSite:
         start = fixed.get("obstacle", tuple(config.waypoints[0]))
         route = [start, *config.waypoints]
         for a, b in zip(route[:-1], route[1:]):
-            if not nx.has_path(graph, a, b):
+            if labels[a[1], a[0]] != labels[b[1], b[0]]:
                 raise ValueError(f"waypoints: {b} is unreachable from {a}")
         fixed.setdefault("obstacle", start)
     else:
         fixed.pop("obstacle", None)
         waypoints = np.zeros((1, 2), dtype=np.int64)
 
-    # Random items live in the component of the fixed items (or the largest one).
-    components = sorted(nx.connected_components(graph), key=len, reverse=True)
-    if not components:
+    # Random items live in the component of the fixed items (or the largest one; ties: the first found in
+    # row-major order).
+    if labels.max() < 0:
         raise ValueError("layout has no free cell")
-    anchor = components[0]
+    sizes = np.bincount(labels[labels >= 0])
+    anchor_label = int(np.argmax(sizes))
     for name in ("object", "robot", "human"):
         if name in fixed:
-            anchor = next(c for c in components if fixed[name] in c)
+            anchor_label = int(labels[fixed[name][1], fixed[name][0]])
             break
+    ys, xs = np.nonzero(labels == anchor_label)
+    order = np.lexsort((ys, xs))  # (x, y) tuple order
+    anchor_cells = np.stack([xs[order], ys[order]], axis=1).astype(np.int64)
     n_items = 4 + (1 if obstacle_on else 0)
-    if len(anchor) < n_items + 1:
+    if len(anchor_cells) < n_items + 1:
         raise ValueError(
-            f"grid too small: {len(anchor)} connected free cells for {n_items} items plus a free cell "
+            f"grid too small: {len(anchor_cells)} connected free cells for {n_items} items plus a free cell "
             f"next to the object (width={width}, height={height})"
         )
+
+    def without(cells: np.ndarray, excluded: set[tuple[int, int]]) -> np.ndarray:
+        if not excluded:
+            return cells
+        ex = np.asarray(sorted(excluded), dtype=np.int64).reshape(-1, 2)
+        keep = ~((cells[:, None, 0] == ex[None, :, 0]) & (cells[:, None, 1] == ex[None, :, 1])).any(axis=1)
+        return cells[keep]
 
     taken = set(fixed.values())
     wp_cells = {tuple(map(int, w)) for w in waypoints} if obstacle_on else set()
     if "object" in fixed:
-        object_candidates = [fixed["object"]]
+        object_candidates = np.asarray([fixed["object"]], dtype=np.int64)
     else:
-        object_candidates = sorted(c for c in anchor if c not in taken and c not in wp_cells)
-    ok = _reachable_object_cells(walls, graph, fixed, object_candidates, waypoints, obstacle_on)
-    if not ok:
+        object_candidates = without(anchor_cells, taken | wp_cells)
+    ok = _reachable_object_cells(walls, labels, cut, fixed, object_candidates, waypoints, obstacle_on)
+    if len(ok) == 0:
         where = f" at {fixed['object']}" if "object" in fixed else ""
         who = (
             " and ".join(f"the {n} at {fixed[n]}" for n in ("robot", "human") if n in fixed)
@@ -168,15 +182,15 @@ def build_site(config: GridConfig) -> GridSite:
             f"object{where} is unreachable: no placement with a free neighbour reachable by {who}"
             + (" that keeps every waypoint reachable" if obstacle_on else "")
         )
-    cells = sorted(c for c in anchor if c not in fixed.values())
+    cells = without(anchor_cells, set(fixed.values()))
     fixed_arr = np.full((len(ITEM_ORDER), 2), -1, dtype=np.int64)
     for i, name in enumerate(ITEM_ORDER):
         if name in fixed:
             fixed_arr[i] = fixed[name]
     return GridSite(
         walls=walls.copy(),
-        cells=np.asarray(cells, dtype=np.int64).reshape(-1, 2),
-        object_cells=np.asarray(ok, dtype=np.int64).reshape(-1, 2),
+        cells=np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 2),
+        object_cells=np.ascontiguousarray(ok, dtype=np.int64).reshape(-1, 2),
         fixed=fixed_arr,
         waypoints=waypoints,
         obstacle_on=obstacle_on,
@@ -185,57 +199,123 @@ def build_site(config: GridConfig) -> GridSite:
 
 def _reachable_object_cells(
     walls: np.ndarray,
-    graph: nx.Graph,
+    labels: np.ndarray,
+    cut: np.ndarray,
     fixed: dict[str, tuple[int, int]],
-    candidates: list[tuple[int, int]],
+    candidates: np.ndarray,
     waypoints: np.ndarray,
     obstacle_on: bool,
-) -> list[tuple[int, int]]:
-    """The candidate object cells with a free neighbour, off the fixed items, whose blocking keeps the
-    fixed robot / human able to reach one of its free neighbours and every patrol leg connected.
+) -> np.ndarray:
+    """The candidate object cells (in their order) with a free neighbour, off the fixed items, whose
+    blocking keeps the fixed robot / human able to reach one of its free neighbours and every patrol leg
+    connected.
 
     Removing a cell that is not an articulation point of the grid graph changes no reachability between
     the other cells, so only cut cells (and cells on the patrol route) need their own BFS fields; the rest
-    are decided by the connected components. This keeps the check O(H * W) on open sites.
+    are decided by the connected components, in O(H * W).
     """
     height, width = walls.shape
+    if len(candidates) == 0:
+        return candidates
     free = (1 - walls).astype(np.uint8)
+    padded = np.zeros((height + 2, width + 2), dtype=bool)
+    padded[1:-1, 1:-1] = free.astype(bool)
+    free_nb = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    x, y = candidates[:, 0], candidates[:, 1]
+    keep = free_nb[y, x].copy()
+    for name in ("robot", "human", "obstacle", "goal"):
+        if name in fixed:
+            keep &= ~((x == fixed[name][0]) & (y == fixed[name][1]))
     walkers = [fixed[n] for n in ("robot", "human") if n in fixed]
     route = [fixed["obstacle"], *[tuple(map(int, w)) for w in waypoints]] if obstacle_on else []
-    exact_cells: set[tuple[int, int]] = set()
-    component: dict[tuple[int, int], int] = {}
-    if walkers or obstacle_on:
-        exact_cells = set(nx.articulation_points(graph)) | set(route)
-        for i, comp in enumerate(nx.connected_components(graph)):
-            for node in comp:
-                component[node] = i
+    if not walkers and not obstacle_on:
+        return candidates[keep]
+    exact = cut[y, x].copy()
+    for rx, ry in route:
+        exact |= (x == rx) & (y == ry)
+    for wx, wy in walkers:  # not a cut cell: reachable iff in the walker's component
+        keep &= exact | (labels[y, x] == labels[wy, wx])
     scratch = np.empty((height, width), dtype=np.uint8)
     hfield = np.empty((height, width), dtype=np.int16)
     ofield = np.empty((max(1, len(waypoints)), height, width), dtype=np.int16)
-    ok = []
-    for cell in candidates:
-        x, y = cell
-        if not any(
-            0 <= nx_ < width and 0 <= ny < height and not walls[ny, nx_] for nx_, ny in _neighbours(cell)
-        ):
-            continue
-        if any(n in fixed and fixed[n] == cell for n in ("robot", "human", "obstacle", "goal")):
-            continue
-        if cell not in exact_cells:
-            if any(component.get(w) != component.get(cell) for w in walkers):
-                continue
-            ok.append(cell)  # patrol legs: connected in the graph (checked), and so without this cell
-            continue
+    for i in np.flatnonzero(keep & exact):
+        cx, cy = int(x[i]), int(y[i])
         if walkers:
-            human_field(free, x, y, scratch, hfield)
+            human_field(free, cx, cy, scratch, hfield)
             if any(hfield[w[1], w[0]] >= 32767 for w in walkers):
+                keep[i] = False
                 continue
         if obstacle_on:
-            obstacle_fields(free, x, y, waypoints, scratch, ofield)
+            obstacle_fields(free, cx, cy, waypoints, scratch, ofield)
             if any(ofield[k % len(waypoints), a[1], a[0]] >= 32767 for k, a in enumerate(route[:-1])):
-                continue
-        ok.append(cell)
-    return ok
+                keep[i] = False
+    return candidates[keep]
+
+
+@njit(cache=True)
+def free_cell_structure(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Connected components and articulation points of the 4-connected free cells (iterative Tarjan).
+
+    Args:
+        free: (H, W) uint8, 1 = free.
+
+    Returns:
+        ``labels`` (H, W) int64 component index (numbered in row-major order of their first cell, -1 on
+        walls) and ``cut`` (H, W) bool, true on cells whose removal disconnects their component.
+    """
+    H, W = free.shape
+    N = H * W
+    labels = np.full(N, -1, dtype=np.int64)
+    disc = np.full(N, -1, dtype=np.int64)
+    low = np.zeros(N, dtype=np.int64)
+    parent = np.full(N, -1, dtype=np.int64)
+    it = np.zeros(N, dtype=np.int64)
+    cut = np.zeros(N, dtype=np.bool_)
+    stack = np.empty(N, dtype=np.int64)
+    dx = (-1, 1, 0, 0)
+    dy = (0, 0, -1, 1)
+    timer = 0
+    n_comp = 0
+    for root in range(N):
+        if not free[root // W, root % W] or disc[root] >= 0:
+            continue
+        top = 0
+        stack[0] = root
+        disc[root] = low[root] = timer
+        timer += 1
+        labels[root] = n_comp
+        root_children = 0
+        while top >= 0:
+            v = stack[top]
+            if it[v] < 4:
+                a = it[v]
+                it[v] += 1
+                ux, uy = v % W + dx[a], v // W + dy[a]
+                if not (0 <= ux < W and 0 <= uy < H) or not free[uy, ux]:
+                    continue
+                u = uy * W + ux
+                if disc[u] < 0:
+                    parent[u] = v
+                    disc[u] = low[u] = timer
+                    timer += 1
+                    labels[u] = n_comp
+                    top += 1
+                    stack[top] = u
+                    if v == root:
+                        root_children += 1
+                elif u != parent[v]:
+                    low[v] = min(low[v], disc[u])
+            else:
+                top -= 1
+                p = parent[v]
+                if p >= 0:
+                    low[p] = min(low[p], low[v])
+                    if p != root and low[v] >= disc[p]:
+                        cut[p] = True
+        if root_children > 1:
+            cut[root] = True
+        n_comp += 1
+    return labels.reshape(H, W), cut.reshape(H, W)
 
 
 _CACHE: OrderedDict[tuple, GridSite] = OrderedDict()

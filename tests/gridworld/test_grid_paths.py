@@ -76,3 +76,21 @@ def test_object_cells_keep_the_patrol_connected():
             if a in g and b in g
         )
         assert node in waypoints or cut, node
+
+
+def test_free_cell_structure_matches_networkx():
+    from crowdgrid.gridworld.layouts import free_cell_structure, parse_layout
+
+    rng = np.random.default_rng(0)
+    walls_list = [parse_layout(CLUTTERED).walls]
+    for _ in range(6):
+        w = (rng.random((9, 13)) < 0.35).astype(np.uint8)
+        walls_list.append(w)
+    for walls in walls_list:
+        graph = grid_graph(walls)
+        labels, cut = free_cell_structure((1 - walls).astype(np.uint8))
+        assert {(x, y) for y, x in zip(*np.nonzero(cut))} == set(nx.articulation_points(graph))
+        for comp in nx.connected_components(graph):
+            assert len({int(labels[y, x]) for x, y in comp}) == 1
+        assert len(set(labels[labels >= 0].tolist())) == nx.number_connected_components(graph)
+        assert (labels[walls == 1] == -1).all()
