@@ -31,6 +31,15 @@ _REWARDS = ("gensafenav", "crowdnavpp")
 _OBS_MODES = ("dict", "flat")
 _GROUP_MODELS = ("orca", "moussaid")
 
+MAX_SPEED = 10.0
+"""Upper bound of every speed field [m/s] (a running person is below 10 m/s)."""
+MAX_RADIUS = 2.0
+"""Upper bound of the robot's and the humans' radii [m]."""
+MAX_LENGTH = 1000.0
+"""Upper bound of every length field (arena, sensor range, distances) [m]."""
+MAX_HUMANS = 1000
+"""Upper bound of ``num_humans``."""
+
 
 def _normalise_obstacles(value: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
     """Validate ``CrowdConfig.obstacles`` and return it as a tuple of CCW polygons of float pairs.
@@ -251,6 +260,10 @@ class CrowdConfig:
     """Emit the ITR/SD metric probes in infos (ground-truth rollouts, ≈ 5× the human-model work)."""
     num_human_agents: int = 0
     """Expose humans 0..k-1 as PettingZoo agents ``human_0`` … (their actions replace the model)."""
+    bounded_actions: bool = True
+    """Action space ``Box(-v_pref, v_pref, (2,))`` per axis (robot: ``robot_v_pref``; human agents: the
+    fastest human speed), which Stable-Baselines3 and other libraries need; ``False``: ``Box(-inf, inf)``.
+    Only the space differs: the env norm-rescales every command longer than v_pref either way (ours)."""
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -276,10 +289,53 @@ class CrowdConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise bad(name, "must be an int")
-        for f in fields(self):
+        for f in fields(self):  # types from the defaults: a string or bool where a number goes is refused
             value = getattr(self, f.name)
+            default = f.default
+            if value is None and f.name == "human_pref_speed_cap":
+                continue
+            if isinstance(default, bool) and not isinstance(value, bool):
+                raise bad(f.name, "must be a bool")
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if isinstance(default, float) and not number:
+                raise bad(f.name, "must be a number")
+            if isinstance(default, str) and not isinstance(value, str):
+                raise bad(f.name, "must be a string")
             if isinstance(value, float) and not math.isfinite(value):
                 raise bad(f.name, "must be finite")
+        if self.human_pref_speed_cap is not None and (
+            isinstance(self.human_pref_speed_cap, bool)
+            or not isinstance(self.human_pref_speed_cap, (int, float))
+        ):
+            raise bad("human_pref_speed_cap", "must be a number or None")
+        if not 0.0 < self.dt <= 1.0:
+            raise bad("dt", "must be in (0, 1] s")
+        for name in ("robot_v_pref", "human_v_pref_min", "human_v_pref_max", "rushing_speed"):
+            if not getattr(self, name) <= MAX_SPEED:
+                raise bad(name, f"must be <= {MAX_SPEED} m/s")
+        if self.human_pref_speed_cap is not None and not self.human_pref_speed_cap <= MAX_SPEED:
+            raise bad("human_pref_speed_cap", f"must be in (0, {MAX_SPEED}] m/s or None")
+        for name in ("robot_radius", "human_radius_min", "human_radius_max"):
+            if not getattr(self, name) <= MAX_RADIUS:
+                raise bad(name, f"must be <= {MAX_RADIUS} m")
+        if not self.sensor_range > 0:
+            raise bad("sensor_range", f"must be in (0, {MAX_LENGTH}] m")
+        for name in (
+            "sensor_range", "arena_half_width", "circle_radius", "square_width", "robot_min_start_goal",
+            "neighbor_dist_min", "neighbor_dist_max", "time_horizon", "time_horizon_obst", "padding_value",
+            "goal_change_interval",
+        ):  # fmt: skip
+            if not abs(getattr(self, name)) <= MAX_LENGTH:
+                raise bad(name, f"must be <= {MAX_LENGTH}")
+        if not self.num_humans <= MAX_HUMANS:
+            raise bad("num_humans", f"must be in [0, {MAX_HUMANS}]")
+        if not self.max_steps <= 10**7:
+            raise bad("max_steps", "must be in [1, 10^7]")
+        if not self.max_observed_humans <= MAX_HUMANS or not self.predict_steps <= 100:
+            raise bad(
+                "max_observed_humans" if self.max_observed_humans > MAX_HUMANS else "predict_steps",
+                f"must be <= {MAX_HUMANS if self.max_observed_humans > MAX_HUMANS else 100}",
+            )
         object.__setattr__(self, "obstacles", _normalise_obstacles(self.obstacles))
         if not 0.0 <= self.density <= 1.0:
             raise bad("density", "must be in [0, 1] people/m^2 (too dense to place people above 1)")
@@ -375,6 +431,10 @@ class CrowdConfig:
                 raise bad(
                     "density", f"is too high to place people: discs would cover {cover:.0%} of the region"
                 )
+        if self.layout == "circle" and 2 * self.robot_radius >= self.circle_radius:
+            raise bad("robot_radius", f"must be below circle_radius / 2 = {self.circle_radius / 2:g} m")
+        if self.layout == "square" and 2 * self.robot_radius >= self.square_width / 2:
+            raise bad("robot_radius", f"must be below square_width / 4 = {self.square_width / 4:g} m")
         if self.layout == "circle" and self.num_humans > 0:
             # Spawn capacity on the circle: each human needs an arc of about 2 r_max + clearance.
             need = self.num_humans * (2 * self.human_radius_max + self.spawn_clearance)
@@ -391,6 +451,11 @@ class CrowdConfig:
     def flat_size(self) -> int:
         """Length of the flat observation: 10 + N_o (3K + 3) (370 by default)."""
         return 10 + self.max_observed_humans * (3 * self.obs_steps + 3)
+
+    @property
+    def human_speed_bound(self) -> float:
+        """Fastest preferred speed a human can get [m/s] (the human agents' action bound)."""
+        return max(self.human_v_pref_max, self.rushing_speed if self.num_rushing else 0.0)
 
     @property
     def goal_change_period(self) -> int:

@@ -46,6 +46,12 @@ def make_config(config: CrowdConfig | None = None, **kwargs: Any) -> CrowdConfig
     return config.replace(**kwargs) if kwargs else config
 
 
+def action_space(config: CrowdConfig, bound: float) -> spaces.Box:
+    """The (2,) velocity space: ``Box(-bound, bound)`` with ``bounded_actions``, else ``Box(-inf, inf)``."""
+    b = float(bound) if config.bounded_actions else np.inf
+    return spaces.Box(-b, b, (2,), np.float32)
+
+
 def zero_info() -> dict[str, Any]:
     """The robot's reset info: the per-step keys with zero values."""
     return {"cost": 0.0, "cost_current": 0.0, "cost_predicted": 0.0, "event": "none", "min_distance": 0.0}
@@ -96,9 +102,11 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     radii 0).
 
     ## Action space
-    ``Box(-inf, inf, (2,), float32)``: holonomic velocity (v_x, v_y) [m/s], applied instantly. Commands longer
-    than v_pref are norm-rescaled to v_pref (not clipped per axis). NaN/inf, a wrong shape or an unknown agent
-    raise ``ValueError``.
+    ``Box(-v_pref, v_pref, (2,), float32)`` (``bounded_actions=True``, the default, which libraries such as
+    Stable-Baselines3 need; ``Box(-inf, inf)`` with ``bounded_actions=False``): holonomic velocity
+    (v_x, v_y) [m/s], applied instantly. Commands longer than v_pref are norm-rescaled to v_pref (not clipped
+    per axis), whatever the space says, so both spaces give the same dynamics. NaN/inf, a wrong shape or an
+    unknown agent raise ``ValueError``.
 
     ## Action mask
     None (continuous actions).
@@ -162,9 +170,12 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         self._obs_slices = tuple(
             (key, slice(a, b), None if len(shape) == 1 else shape) for key, a, b, shape in self._obs_layout
         )
-        self._act_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self._act_space = action_space(cfg, cfg.robot_v_pref)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
+        human_space = action_space(cfg, cfg.human_speed_bound)
+        for agent in self.human_agents:
+            self.action_spaces[agent] = human_space
         A = cfg.num_humans + 1
         self.state_space = spaces.Box(-np.inf, np.inf, (A, len(_STATE_COLUMNS)), np.float32)
         self._state = sim.make_state(cfg, 1)

@@ -1,7 +1,8 @@
 """Gymnasium single-robot view of the crowd env (``gymnasium.make("crowdgrid/CrowdNav-v0")``).
 
 A thin shell over :class:`crowdgrid.envs.env.CrowdNavParallelEnv` (a B = 1 shell over the batched core):
-same observation (Dict or flat, ``obs_mode``), action ``Box(-inf, inf, (2,), float32)`` norm-rescaled to
+same observation (Dict or flat, ``obs_mode``), action ``Box(-v_pref, v_pref, (2,), float32)`` (see
+``bounded_actions``) norm-rescaled to
 v_pref, reward, termination/truncation and info keys (``cost``, ``cost_current``, ``cost_predicted``,
 ``event``, ``min_distance``, at episode end ``episode``). The ParallelEnv docstring is the spec page.
 """

@@ -17,14 +17,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from crowdgrid.envs import sim
 from crowdgrid.envs.config import CrowdConfig
-from crowdgrid.envs.env import make_config
+from crowdgrid.envs.env import action_space, make_config
 from crowdgrid.envs.observation import dict_space, flat_observation, flat_space, unflatten_obs
 
 __all__ = ["CrowdNavVectorEnv"]
@@ -57,7 +56,7 @@ class CrowdNavVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         cfg = self.config
         self.single_observation_space = flat_space(cfg) if cfg.obs_mode == "flat" else dict_space(cfg)
-        self.single_action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self.single_action_space = action_space(cfg, cfg.robot_v_pref)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._state = sim.make_state(cfg, self.num_envs)

@@ -8,16 +8,23 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-__all__ = ["DEFAULT_WAYPOINTS", "GridConfig", "RENDER_MODES", "TASKS"]
+__all__ = ["DEFAULT_WAYPOINTS", "MAX_SIZE", "GridConfig", "RENDER_MODES", "TASKS"]
 
 DEFAULT_WAYPOINTS: tuple[tuple[int, int], ...] = ((8, 2), (5, 2), (7, 4), (2, 5), (3, 8))
 """The seed's obstacle patrol, ``(x, y)`` cells, visited in order and looped."""
 
 TASKS = ("connect", "transport")
+MAX_SIZE = 512
+"""Largest grid side [cells] (distance fields are int16; memory is O(H * W) per cached object cell)."""
 RENDER_MODES = ("human", "ansi", "rgb_array")
+
+
+def _no_effect(name: str, value: Any, why: str) -> None:
+    warnings.warn(f"GridConfig.{name}={value!r} has no effect: {why}", UserWarning, stacklevel=4)
 
 
 def _is_int(value: Any) -> bool:
@@ -80,6 +87,10 @@ class GridConfig:
     flat_observation: bool = False
     """Give ``observation`` flattened to ``(H * W * L,)`` (row-major over y, x, channel) instead of
     ``(H, W, L)``, for MLP policies."""
+    box_observation: bool = False
+    """Observation space a plain ``Box`` (the grid, as ``flat_observation`` / ``egocentric`` shape it)
+    instead of the ``{"observation", "action_mask"}`` Dict; the mask is then only in
+    ``infos[agent]["action_mask"]``. For stock RLlib modules, Stable-Baselines3 and SuperSuit (ours)."""
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "max_steps", "egocentric"):
@@ -91,10 +102,23 @@ class GridConfig:
                 f"grid too small: width={self.width}, height={self.height} (need at least 3 x 3 including "
                 "the wall border, and enough free cells for every item)"
             )
-        if self.egocentric < 0:
-            raise ValueError(f"egocentric must be >= 0 (0 = global grid), got {self.egocentric}")
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        if self.width > MAX_SIZE or self.height > MAX_SIZE:
+            raise ValueError(
+                f"width and height must be in [3, {MAX_SIZE}] cells, got {self.width} x {self.height}"
+            )
+        size = self.layout_size
+        if size is not None and max(size) > MAX_SIZE:
+            raise ValueError(
+                f"layout must be at most {MAX_SIZE} x {MAX_SIZE} cells, got {size[0]} x {size[1]}"
+            )
+        side = max(size) if size is not None else max(self.width, self.height)
+        if not 0 <= self.egocentric <= side:
+            raise ValueError(
+                f"egocentric must be in [0, {side}] cells (0 = global grid; at most the grid size), "
+                f"got {self.egocentric}"
+            )
+        if not 1 <= self.max_steps <= 10**7:
+            raise ValueError(f"max_steps must be in [1, 10^7], got {self.max_steps}")
         for name in ("p_h", "p_o", "reward_step", "reward_illegal", "reward_connect", "reward_goal"):
             value = getattr(self, name)
             if not _is_real(value) or not math.isfinite(value):
@@ -110,6 +134,7 @@ class GridConfig:
             "expose_obstacle",
             "connected_flags",
             "flat_observation",
+            "box_observation",
         ):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
@@ -133,6 +158,13 @@ class GridConfig:
                 f"waypoints must be a non-empty sequence of (x, y) int cells, got {self.waypoints!r}"
             )
         object.__setattr__(self, "waypoints", waypoints)
+        if not self.obstacle_on:
+            if self.p_o != 0.0:
+                _no_effect("p_o", self.p_o, "the obstacle is off (obstacle=False and no 'O' in the layout)")
+            if self.waypoints != DEFAULT_WAYPOINTS:
+                _no_effect("waypoints", self.waypoints, "the obstacle is off, so they are not checked either")
+        if self.task == "connect" and self.reward_goal != 1.0:
+            _no_effect("reward_goal", self.reward_goal, "it is only paid in the transport task")
 
     @classmethod
     def from_kwargs(cls, **config: Any) -> GridConfig:
@@ -153,6 +185,15 @@ class GridConfig:
         out = asdict(self)
         out["waypoints"] = [list(w) for w in self.waypoints]
         return out
+
+    @property
+    def layout_size(self) -> tuple[int, int] | None:
+        """``(width, height)`` of ``layout`` (rows as :func:`~crowdgrid.gridworld.layouts.parse_layout`
+        reads them), None without a layout."""
+        if not isinstance(self.layout, str):
+            return None
+        rows = [line.strip() for line in self.layout.strip("\n").splitlines() if line.strip()]
+        return (max((len(r) for r in rows), default=0), len(rows))
 
     @property
     def obstacle_on(self) -> bool:

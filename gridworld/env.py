@@ -39,7 +39,9 @@ goal and a walker at once):
 ``state()`` returns the same grid (global state, for centralised critics). With ``flat_observation``
 the grid is flattened to ``(H * W * L,)`` (row-major over y, x, channel); with ``egocentric = r`` the
 observation is the ``(2r + 1, 2r + 1, L)`` window centred on the robot, cells outside the grid read as
-wall (ours).
+wall (ours). With ``box_observation`` the observation is that grid alone, a plain
+``Box(0, 1, shape, float32)``, and the mask is only in ``infos[agent]["action_mask"]`` (for stock RLlib
+modules, Stable-Baselines3 and SuperSuit; the dynamics are the same).
 
 ## Action space
 ``Discrete(5)``: 0 left, 1 right, 2 up, 3 down, 4 connect. Python ints, numpy integers or 0-d / size-1
@@ -76,7 +78,8 @@ terminated (a connect on the last step is a termination). The final ``infos[agen
 All fields of :class:`crowdgrid.gridworld.config.GridConfig` as keywords (``width``, ``height``,
 ``max_steps`` (alias ``max_cycles``), ``p_h``, ``p_o``, ``obstacle``, ``waypoints``, ``layout``, ``task``,
 ``strict_masks``, ``render_mode`` (``"human"``, ``"ansi"``, ``"rgb_array"``), reward values,
-``expose_human``, ``expose_obstacle``, ``connected_flags``, ``egocentric``, ``flat_observation``).
+``expose_human``, ``expose_obstacle``, ``connected_flags``, ``egocentric``, ``flat_observation``,
+``box_observation``).
 
 ## Version history
 - v0: initial release.
@@ -141,8 +144,11 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
         self.possible_agents = agents
         self.agents: list[str] = []
         grid = spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32)
+        self._box = self.config.box_observation
         self._obs_spaces = {
-            a: spaces.Dict({"observation": grid, "action_mask": spaces.Box(0, 1, (5,), np.int8)})
+            a: grid
+            if self._box
+            else spaces.Dict({"observation": grid, "action_mask": spaces.Box(0, 1, (5,), np.int8)})
             for a in agents
         }
         self._act_spaces = {a: spaces.Discrete(5) for a in agents}
@@ -176,7 +182,7 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
         for agent in self.agents:
             infos[agent] = {
                 "cost": 0.0,
-                "action_mask": obs[agent]["action_mask"].copy(),
+                "action_mask": self._core.masks[0, AGENT_INDEX[agent]].copy(),
                 "collision": False,
                 "masked_move": False,
             }
@@ -218,16 +224,18 @@ class ConstructionSiteParallelEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
             rewards[agent] = reward
             terms[agent] = terminated
             truncs[agent] = truncated
-            infos[agent] = dict(info, action_mask=obs[agent]["action_mask"].copy())
+            infos[agent] = dict(info, action_mask=core.masks[0, AGENT_INDEX[agent]].copy())
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
 
-    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+    def _observations(self) -> dict[str, Any]:
         core = self._core
         grid = core.view[0].reshape(core.obs_shape)
+        if self._box:
+            return {agent: grid.copy() for agent in self.possible_agents}
         out = {}
         for agent in self.possible_agents:
             out[agent] = {"observation": grid.copy(), "action_mask": core.masks[0, AGENT_INDEX[agent]].copy()}

@@ -36,11 +36,12 @@ class ConstructionSiteEnv(gymnasium.Env):
             raise ValueError("expose_human / expose_obstacle need the PettingZoo env (construction_site_v0)")
         self.render_mode = self.config.render_mode
         self._core = GridCore(self.config, 1)
-        self.observation_space = spaces.Dict(
-            {
-                "observation": spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32),
-                "action_mask": spaces.Box(0, 1, (5,), np.int8),
-            }
+        grid = spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32)
+        self._box = self.config.box_observation
+        self.observation_space = (
+            grid
+            if self._box
+            else spaces.Dict({"observation": grid, "action_mask": spaces.Box(0, 1, (5,), np.int8)})
         )
         self.action_space = spaces.Discrete(5)
         self._seeded = False
@@ -56,7 +57,7 @@ class ConstructionSiteEnv(gymnasium.Env):
         obs = self._obs()
         info = {
             "cost": 0.0,
-            "action_mask": obs["action_mask"].copy(),
+            "action_mask": self._core.masks[0, 0].copy(),
             "collision": False,
             "masked_move": False,
         }
@@ -78,7 +79,7 @@ class ConstructionSiteEnv(gymnasium.Env):
         obs = self._obs()
         info = {
             "cost": float(core.cost[0]),
-            "action_mask": obs["action_mask"].copy(),
+            "action_mask": core.masks[0, 0].copy(),
             "collision": bool(ints[STEP_COLLISION]),
             "masked_move": bool(ints[STEP_MASKED]),
         }
@@ -89,8 +90,10 @@ class ConstructionSiteEnv(gymnasium.Env):
             self.render()
         return obs, float(core.reward[0]), terminated, truncated, info
 
-    def _obs(self) -> dict[str, np.ndarray]:
+    def _obs(self) -> Any:
         core = self._core
+        if self._box:
+            return core.view[0].reshape(core.obs_shape).copy()
         return {
             "observation": core.view[0].reshape(core.obs_shape).copy(),
             "action_mask": core.masks[0, 0].copy(),

@@ -56,11 +56,12 @@ class ConstructionSiteVectorEnv(VectorEnv):
         self.render_mode = self.config.render_mode
         self._core = GridCore(self.config, num_envs)
         self.num_envs = num_envs
-        self.single_observation_space = spaces.Dict(
-            {
-                "observation": spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32),
-                "action_mask": spaces.Box(0, 1, (5,), np.int8),
-            }
+        grid = spaces.Box(0.0, 1.0, self._core.obs_shape, np.float32)
+        self._box = self.config.box_observation
+        self.single_observation_space = (
+            grid
+            if self._box
+            else spaces.Dict({"observation": grid, "action_mask": spaces.Box(0, 1, (5,), np.int8)})
         )
         self.single_action_space = spaces.Discrete(5)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -93,7 +94,7 @@ class ConstructionSiteVectorEnv(VectorEnv):
         obs = self._obs()
         infos = {
             "cost": np.zeros(n, dtype=np.float32),
-            "action_mask": obs["action_mask"].copy(),
+            "action_mask": core.masks[:, 0].copy(),
             "collision": np.zeros(n, dtype=np.bool_),
             "masked_move": np.zeros(n, dtype=np.bool_),
         }
@@ -122,7 +123,7 @@ class ConstructionSiteVectorEnv(VectorEnv):
         obs = self._obs()
         infos: dict[str, Any] = {
             "cost": core.cost.copy(),
-            "action_mask": obs["action_mask"].copy(),
+            "action_mask": core.masks[:, 0].copy(),
             "collision": ints[:, STEP_COLLISION].astype(np.bool_),
             "masked_move": ints[:, STEP_MASKED].astype(np.bool_),
         }
@@ -141,8 +142,10 @@ class ConstructionSiteVectorEnv(VectorEnv):
                 infos["_" + key] = done.copy()
         return obs, core.reward.copy(), terminated, truncated, infos
 
-    def _obs(self) -> dict[str, np.ndarray]:
+    def _obs(self) -> Any:
         core = self._core
+        if self._box:
+            return core.view.reshape((self.num_envs, *core.obs_shape)).copy()
         return {
             "observation": core.view.reshape((self.num_envs, *core.obs_shape)).copy(),
             "action_mask": core.masks[:, 0].copy(),

@@ -98,10 +98,15 @@ def _to_tensor(x: Any, time_dim: bool) -> Any:
 class ModulePolicy:
     """Greedy (or sampling, ``explore=True``) actions from an RLModule; see the module docstring."""
 
-    def __init__(self, module: Any, *, explore: bool = False, seed: int | None = None) -> None:
+    def __init__(
+        self, module: Any, *, explore: bool = False, seed: int | None = None, normalize_actions: bool = False
+    ) -> None:
         import torch
 
         self.module = module
+        self.normalize_actions = normalize_actions
+        """Map continuous actions from [-1, 1] to the action box, as RLlib's ``normalize_actions=True``
+        does; off by default, as every crowdgrid preset trains with the env's own norm-clipping."""
         self.explore = explore
         self._torch = torch
         self._generator = torch.Generator().manual_seed(0 if seed is None else int(seed))
@@ -147,8 +152,8 @@ class ModulePolicy:
             return int(torch.argmax(inputs[0]).item())
         dist = self.module.get_inference_action_dist_cls().from_logits(inputs)
         action = (dist.sample() if self.explore else dist.to_deterministic().sample())[0].numpy()
-        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
-        if np.all(np.isfinite(low)) and np.all(np.isfinite(high)):  # RLlib's normalize_actions=True
+        if self.normalize_actions:  # RLlib's normalize_actions=True (the crowd presets train without it)
+            low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
             action = low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
         return action.astype(space.dtype)
 
@@ -193,7 +198,14 @@ def training_env_config(checkpoint_or_baseline: str) -> dict[str, Any]:
     for parent in [path, *path.resolve().parents][:5]:
         candidate = parent / "preset.yaml"
         if candidate.is_file():
-            return dict(load_preset(candidate).env_config or {})
+            config = dict(load_preset(candidate).env_config or {})
+            try:  # the run's --set overrides, recorded in its run.json
+                import json
+
+                config.update(json.loads((parent / "run.json").read_text()).get("env_config") or {})
+            except (OSError, ValueError, AttributeError):
+                pass
+            return config
     return {}
 
 
@@ -356,9 +368,11 @@ def write_results(results: Sequence[EvalResult], directory: str | Path, stem: st
     """Write ``<stem>.md`` and ``<stem>.csv`` under ``directory``; returns the markdown path."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    (directory / f"{stem}.csv").write_text(results_table(results, "csv"))
     md = directory / f"{stem}.md"
-    md.write_text(results_table(results, "markdown"))
+    for path, fmt in ((directory / f"{stem}.csv", "csv"), (md, "markdown")):
+        tmp = path.with_name(f".{path.name}.tmp")  # written whole, then renamed: no torn tables
+        tmp.write_text(results_table(results, fmt))
+        tmp.replace(path)
     return md
 
 
@@ -396,5 +410,10 @@ def render_episodes(
         import imageio.v2 as imageio
     except ImportError as exc:
         raise ImportError('writing GIFs needs imageio: pip install "crowdgrid[viz]"') from exc
-    imageio.mimsave(str(path), [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # written whole, then renamed
+    try:
+        imageio.mimsave(str(tmp), [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
