@@ -31,6 +31,8 @@ _REWARDS = ("gensafenav", "crowdnavpp")
 _OBS_MODES = ("dict", "flat")
 _GROUP_MODELS = ("orca", "moussaid")
 
+MIN_DT = 1e-3
+"""Smallest time step [s] (below it an episode of ``max_steps`` covers no motion)."""
 MAX_SPEED = 10.0
 """Upper bound of every speed field [m/s] (a running person is below 10 m/s)."""
 MAX_RADIUS = 2.0
@@ -308,8 +310,8 @@ class CrowdConfig:
             or not isinstance(self.human_pref_speed_cap, (int, float))
         ):
             raise bad("human_pref_speed_cap", "must be a number or None")
-        if not 0.0 < self.dt <= 1.0:
-            raise bad("dt", "must be in (0, 1] s")
+        if not MIN_DT <= self.dt <= 1.0:
+            raise bad("dt", f"must be in [{MIN_DT}, 1] s")
         for name in ("robot_v_pref", "human_v_pref_min", "human_v_pref_max", "rushing_speed"):
             if not getattr(self, name) <= MAX_SPEED:
                 raise bad(name, f"must be <= {MAX_SPEED} m/s")

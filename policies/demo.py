@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         stop_seconds=args.seconds,
         seed=args.seed,
         output=out / "train",
+        overwrite=True,  # the demo's own scratch folder
     )
     steps = int(res.rows[-1]["timesteps"]) if res.rows else 0
     print(f"trained {steps:,} env steps in {res.wall_s:.0f} s; checkpoint {res.checkpoint}", flush=True)

@@ -17,7 +17,6 @@ an existing cluster (``"auto"`` or ``"ray://host:10001"``).
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import sys
@@ -78,6 +77,20 @@ def ensure_ray(address: str | None = None, num_cpus: int | None = None) -> None:
             include_dashboard=False,
             log_to_driver=False,
         )
+        _start_reaper()
+
+
+def _start_reaper() -> None:
+    """End this session's Ray processes if the driver dies without ``ray.shutdown`` (e.g. SIGKILL)."""
+    try:
+        import ray
+
+        session_dir = ray._private.worker.global_worker.node.get_session_dir_path()
+    except Exception:  # private API: without it there is no watchdog, training is unaffected
+        return
+    from crowdgrid.policies.ray_reaper import start
+
+    start(session_dir)
 
 
 def _resolve_class(path: str) -> Any:
@@ -164,8 +177,9 @@ def build_config(
             env_to_module_connector=env_to_module_without_time_rank,
         )
     if spec.family == "crowd":
-        # The crowd action space is Box(-inf, inf): RLlib's unsquash/clip are the identity on it, done per
-        # sub-env and action; the env norm-clips over-long actions itself.
+        # RLlib must neither unsquash nor clip: the env norm-clips over-long actions itself, and the module's
+        # Gaussian acts in m/s. With bounded_actions (Box(-v_pref, v_pref)) RLlib would otherwise rescale
+        # [-1, 1] to the box; with Box(-inf, inf) both were the identity. Same training either way.
         config = config.environment(normalize_actions=False, clip_actions=False)
     if multi_agent:
         from crowdgrid.policies.modules import RandomMaskedModule
@@ -319,13 +333,133 @@ def _default_output(env_id: str, algo: str, preset: str, seed: int | None) -> Pa
     return Path("runs") / f"{name}-{algo}-{preset}-s{seed}-{stamp}"
 
 
-def train(
-    env_id: str,
-    algo: str = "ppo",
+_UNSET: Any = object()
+
+
+def check_writable(folder: Path) -> None:
+    """``ValueError`` unless ``folder`` can be created (or exists) and written: a probe file is created and
+    removed in its nearest existing ancestor, so nothing is left behind."""
+    import tempfile
+
+    probe = Path(folder).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"output {str(folder)!r}: {probe} is not a directory")
+    try:
+        fd, name = tempfile.mkstemp(prefix=".crowdgrid-probe-", dir=probe)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise ValueError(f"output {str(folder)!r}: {probe} is not writable ({exc.strerror or exc})") from None
+
+
+@dataclass
+class RunPlan:
+    """Everything :func:`train` needs, resolved and checked before Ray starts (see :func:`plan_run`)."""
+
+    env_id: str
+    algo: str
+    preset: Preset
+    seed: int | None
+    env_config: dict[str, Any]
+    output: Path
+    stop: int
+    resume: Any = None  # runs.CheckpointInfo | None
+    resumed: bool = False
+    run: dict[str, Any] = field(default_factory=dict)
+
+
+def plan_run(
+    env_id: str | None,
+    algo: str | None = None,
     preset: Preset | str | None = None,
     *,
     stop_timesteps: int | None = None,
-    seed: int | None = 0,
+    seed: Any = _UNSET,
+    output: str | Path | None = None,
+    resume: str | Path | None = None,
+    env_config: dict[str, Any] | None = None,
+    lagrange: dict[str, Any] | None = None,
+    overwrite: bool = False,
+) -> RunPlan:
+    """Resolve a training call without side effects; ``ValueError`` (one line) on any bad or conflicting
+    argument. With ``resume`` (a run directory or a checkpoint in one) env ID, algorithm, preset, seed,
+    env overrides and output folder come from its ``run.json`` / ``preset.yaml``; an explicit argument that
+    differs is refused. The env config is validated by building the env once (no Ray)."""
+    from crowdgrid.policies import runs
+    from crowdgrid.policies.registration import make_env
+
+    info = None
+    run: dict[str, Any] = {}
+    if resume is not None:
+        run_dir, info = runs.resolve_resume(resume)
+        run = runs.load_run(run_dir)
+        given = {
+            "env_id": env_id,
+            "algo": algo,
+            "seed": None if seed is _UNSET else seed,
+            "env_config": env_config or None,
+        }
+        for key, value in given.items():
+            if value is not None and value != run[key]:
+                flag = {"env_id": "env ID", "env_config": "--set"}.get(key, f"--{key}")
+                raise ValueError(
+                    f"{flag} {value!r} conflicts with the resumed run's {run[key]!r} "
+                    f"({run_dir / 'run.json'}); drop it to continue the run as it was"
+                )
+        if preset is not None:
+            name = preset if isinstance(preset, str) else preset.name
+            if name != run["preset"]:
+                raise ValueError(f"--preset {name!r} conflicts with the resumed run's {run['preset']!r}")
+        if lagrange:
+            raise ValueError("--lagrange conflicts with --resume: the run's settings are in its preset.yaml")
+        if output is not None and Path(output).resolve() != run_dir.resolve():
+            raise ValueError(f"--output {str(output)!r} conflicts with the resumed run's folder {run_dir}")
+        saved = run_dir / "preset.yaml"
+        preset_obj = load_preset(saved) if saved.exists() else get_preset(run["preset"])
+        env_id, algo, seed, env_config = run["env_id"], run["algo"], run["seed"], dict(run["env_config"])
+        out = run_dir
+    else:
+        if env_id is None:
+            raise ValueError("train needs an env ID (or --resume RUN_DIR)")
+        algo = "ppo" if algo is None else algo
+        seed = 0 if seed is _UNSET else seed
+        preset_obj = (
+            get_preset("grid")
+            if preset is None
+            else get_preset(preset)
+            if isinstance(preset, str)
+            else preset
+        )
+        if lagrange:
+            preset_obj = preset_obj.replace(lagrange={**preset_obj.lagrange, **lagrange})
+        env_config = dict(env_config or {})
+        out = Path(output) if output else _default_output(env_id, algo, preset_obj.name, seed)
+        if (out / "run.json").exists() and not overwrite:
+            raise ValueError(
+                f"output {str(out)!r} already holds a run; continue it with --resume {out}, or choose "
+                "another --output"
+            )
+    get_spec(env_id)
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    stop = preset_obj.stop_timesteps if stop_timesteps is None else int(stop_timesteps)
+    if stop < 0:
+        raise ValueError(f"stop_timesteps must be >= 0, got {stop}")
+    probe = make_env(env_id, {**preset_obj.env_config, **env_config})  # ValueError naming the field
+    probe.close()
+    check_writable(out)
+    return RunPlan(env_id, algo, preset_obj, seed, env_config, out, stop, info, resume is not None, run)
+
+
+def train(
+    env_id: str | None,
+    algo: str | None = None,
+    preset: Preset | str | None = None,
+    *,
+    stop_timesteps: int | None = None,
+    seed: Any = _UNSET,
     output: str | Path | None = None,
     resume: str | Path | None = None,
     address: str | None = None,
@@ -334,70 +468,108 @@ def train(
     stop_seconds: float | None = None,
     progress: TextIO | bool | None = True,
     on_iteration: Callable[[dict[str, float]], None] | None = None,
+    checkpoint_every: int | None = None,
+    checkpoint_seconds: float | None = 300.0,
+    keep_checkpoints: int = 3,
+    lagrange: dict[str, Any] | None = None,
+    handle_signals: bool = False,
+    overwrite: bool = False,
 ) -> TrainResult:
-    """Train to ``stop_timesteps`` env steps in total (or ``stop_seconds`` of wall time); see the module."""
-    get_spec(env_id)
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    """Train to ``stop_timesteps`` env steps in total (or ``stop_seconds`` of wall time); see the module.
+
+    Checkpoints go to ``<output>/checkpoints/iter_NNNNNN`` every ``checkpoint_every`` iterations (default:
+    the preset's) and whenever ``checkpoint_seconds`` of wall time passed since the last one, atomically
+    (:mod:`crowdgrid.policies.runs`); the newest ``keep_checkpoints`` are kept, and ``final`` at the end.
+    ``resume`` continues a run directory (or a checkpoint in one) from its newest complete checkpoint, with
+    everything ``run.json`` records; ``metrics.csv`` is cut back to that iteration and continues.
+    ``handle_signals``: SIGINT / SIGTERM finish the current iteration, write ``final`` and raise
+    :class:`TrainingInterrupted` (the CLI turns it into exit status 130 / 143). An ``output`` that already
+    holds a run is refused unless ``overwrite`` (then its checkpoints and metrics are replaced)."""
+    from crowdgrid.policies import runs
+
     if progress is True:  # resolved now, not at import (tests and notebooks swap sys.stdout)
         progress = sys.stdout
     elif progress is False:
         progress = None
-    if resume is not None:
-        resume = Path(resume)
-        if not (resume / "rllib_checkpoint.json").exists():
-            raise ValueError(f"resume: {resume} is not an RLlib checkpoint (no rllib_checkpoint.json)")
-    if preset is None:  # a resumed run keeps the preset saved next to its checkpoints
-        saved = resume.parent.parent / "preset.yaml" if resume is not None else None
-        preset_obj = load_preset(saved) if saved is not None and saved.exists() else get_preset("grid")
-    else:
-        preset_obj = get_preset(preset) if isinstance(preset, str) else preset
-    stop = preset_obj.stop_timesteps if stop_timesteps is None else int(stop_timesteps)
-    if stop < 0:
-        raise ValueError(f"stop_timesteps must be >= 0, got {stop}")
-    out = Path(output) if output else _default_output(env_id, algo, preset_obj.name, seed)
-    out.mkdir(parents=True, exist_ok=True)
-    save_preset(preset_obj, out / "preset.yaml")
-    (out / "run.json").write_text(
-        json.dumps(
-            {
-                "env_id": env_id,
-                "algo": algo,
-                "preset": preset_obj.name,
-                "seed": seed,
-                "stop_timesteps": stop,
-                "env_config": env_config or {},
-                "resume": str(resume) if resume else None,
-            },
-            indent=2,
-        )
-    )
+    plan = plan_run(
+        env_id, algo, preset, stop_timesteps=stop_timesteps, seed=seed, output=output, resume=resume,
+        env_config=env_config, lagrange=lagrange, overwrite=overwrite,
+    )  # fmt: skip
+    if checkpoint_every is not None and (not isinstance(checkpoint_every, int) or checkpoint_every < 0):
+        raise ValueError(f"checkpoint_every must be an int >= 0, got {checkpoint_every!r}")
+    if keep_checkpoints < 1:
+        raise ValueError(f"keep_checkpoints must be >= 1, got {keep_checkpoints!r}")
+    every = plan.preset.checkpoint_every if checkpoint_every is None else checkpoint_every
+    preset_obj, out = plan.preset, plan.output
 
     ensure_ray(address, num_cpus)
     from crowdgrid.policies.registration import register_rllib
 
     register_rllib()
-    config = build_config(env_id, algo, preset_obj, seed, env_config)
+    config = build_config(plan.env_id, plan.algo, preset_obj, plan.seed, plan.env_config)
     import torch
 
     torch.set_num_threads(preset_obj.torch_threads)
     algorithm = config.build_algo()
-    if resume is not None:
-        algorithm.restore_from_path(str(Path(resume).resolve()))
+    fresh_dir = not out.exists()
+    try:
+        restored = _restore(algorithm, out / "checkpoints", plan.resume) if plan.resumed else None
+        if not plan.resumed and (out / "run.json").exists():  # overwrite: the old run's outputs go
+            import shutil
+
+            for name in ("checkpoints", "tb"):
+                shutil.rmtree(out / name, ignore_errors=True)
+            for name in ("metrics.csv", "run.json", "preset.yaml"):
+                (out / name).unlink(missing_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
+        save_preset(preset_obj, out / "preset.yaml")
+        run = plan.run or {
+            "env_id": plan.env_id,
+            "algo": plan.algo,
+            "preset": preset_obj.name,
+            "seed": plan.seed,
+            "env_config": plan.env_config,
+            "calls": [],
+        }
+        run["stop_timesteps"] = plan.stop
+        run["calls"].append(
+            runs.new_call(
+                stop_timesteps=plan.stop,
+                resumed_from=str(restored.path) if restored else None,
+                start_iteration=restored.iteration if restored else 0,
+            )
+        )
+        runs.write_run(out, run)
+    except BaseException:
+        algorithm.stop()
+        if fresh_dir:
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)  # no partial outputs of a call that never trained
+        raise
 
     csv_path = out / "metrics.csv"
-    new_file = resume is None or not csv_path.exists()  # a fresh run starts a fresh CSV
+    runs.truncate_metrics(csv_path, restored.iteration if restored else 0, list(METRIC_COLUMNS))
     tb = _TensorBoard(out / "tb")
     rows: list[dict[str, float]] = []
     ckpt_dir = out / "checkpoints"
     t0 = time.perf_counter()
+    last_ckpt = t0
     timesteps = _lifetime_steps(algorithm)
+    stop_signal: list[int] = []
+    previous = _install_signals(stop_signal) if handle_signals else {}
+
+    def checkpoint(name: str, row_it: int) -> Path:
+        path = runs.write_checkpoint(algorithm.save_to_path, ckpt_dir, name, row_it, timesteps)
+        if name != "final":
+            runs.prune_checkpoints(ckpt_dir, keep_checkpoints)
+        return path.resolve()
+
+    it = int(restored.iteration) if restored else 0
     try:
-        with csv_path.open("w" if new_file else "a", newline="") as fh:
+        with csv_path.open("a", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
-            if new_file:
-                writer.writeheader()
-            while timesteps < stop:
+            while timesteps < plan.stop and not stop_signal:
                 if stop_seconds is not None and time.perf_counter() - t0 >= stop_seconds:
                     break
                 result = algorithm.train()
@@ -412,14 +584,74 @@ def train(
                 if progress is not None:
                     print(format_progress(row), file=progress, flush=True)
                 it = int(row["iteration"])
-                if preset_obj.checkpoint_every and it % preset_obj.checkpoint_every == 0:
-                    algorithm.save_to_path(str((ckpt_dir / f"iter_{it:06d}").resolve()))
-        final = (ckpt_dir / "final").resolve()
-        algorithm.save_to_path(str(final))
+                now = time.perf_counter()
+                due_time = checkpoint_seconds is not None and now - last_ckpt >= checkpoint_seconds
+                if (every and it % every == 0) or due_time:
+                    checkpoint(f"iter_{it:06d}", it)
+                    last_ckpt = time.perf_counter()
+        final = checkpoint("final", it)
     finally:
+        _restore_signals(previous)
         tb.close()
         algorithm.stop()
+    if stop_signal:
+        raise TrainingInterrupted(stop_signal[0], final)
     return TrainResult(output=out, checkpoint=final, rows=rows, wall_s=time.perf_counter() - t0)
+
+
+class TrainingInterrupted(Exception):  # noqa: N818 (a stop, not an error)
+    """SIGINT / SIGTERM stopped :func:`train`; the final checkpoint was written."""
+
+    def __init__(self, signum: int, checkpoint: Path) -> None:
+        super().__init__(f"stopped by signal {signum}; checkpoint written to {checkpoint}")
+        self.signum = signum
+        self.checkpoint = checkpoint
+
+
+def _install_signals(flag: list[int]) -> dict[int, Any]:
+    import signal
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag:  # a second signal: stop now (the newest complete checkpoint stays)
+            raise KeyboardInterrupt
+        flag.append(signum)
+        print(f"crowdgrid: signal {signum}: finishing this iteration, then writing the final checkpoint",
+              file=sys.stderr, flush=True)  # fmt: skip
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, handler)
+    return previous
+
+
+def _restore_signals(previous: dict[int, Any]) -> None:
+    import signal
+
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+def _restore(algorithm: Any, checkpoints: Path, first: Any) -> Any:
+    """Restore the newest loadable complete checkpoint (``first``, then older ones); None if there is none
+    (the run restarts at iteration 0). A checkpoint that fails to load is reported and skipped."""
+    from crowdgrid.policies import runs
+
+    candidates = [first] if first is not None else []
+    candidates += [
+        c for c in reversed(runs.complete_checkpoints(checkpoints)) if first is None or c.path != first.path
+    ]
+    errors = []
+    for info in candidates:
+        try:
+            algorithm.restore_from_path(str(info.path.resolve()))
+            return info
+        except Exception as exc:  # a damaged checkpoint: fall back to the previous one
+            errors.append(f"{info.path.name}: {type(exc).__name__}: {exc}")
+            print(f"crowdgrid: warning: checkpoint {info.path} does not load ({type(exc).__name__}); "
+                  "trying the previous one", file=sys.stderr, flush=True)  # fmt: skip
+    if errors:
+        raise RuntimeError("no checkpoint of the run loads: " + "; ".join(errors))
+    return None
 
 
 def _lifetime_steps(algorithm: Any) -> float:
