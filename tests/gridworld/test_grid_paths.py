@@ -94,3 +94,36 @@ def test_free_cell_structure_matches_networkx():
             assert len({int(labels[y, x]) for x, y in comp}) == 1
         assert len(set(labels[labels >= 0].tolist())) == nx.number_connected_components(graph)
         assert (labels[walls == 1] == -1).all()
+
+
+def test_field_cache_eviction_and_state_copies_do_not_change_episodes():
+    import dataclasses
+
+    from crowdgrid.gridworld.fields import new_cache
+    from crowdgrid.gridworld.sim import GridCore
+
+    config = GridConfig(width=12, height=9, obstacle=True, waypoints=((2, 2), (9, 6), (5, 1)), p_h=0.2)
+    runs = []
+    for capacity in (None, 3):  # every object cell cached vs. B + 1 slots (constant eviction)
+        core = GridCore(config, 2)
+        if capacity is not None:
+            site = core.site
+            fields = new_cache(site.walls, site.waypoints, True, 2, len(site.object_cells), capacity=capacity)
+            core.state = dataclasses.replace(core.state, fields=fields)
+        gen = np.random.default_rng(4)
+        for i in range(2):
+            core.seed(i, gen)
+        core.reset()
+        trace = []
+        rng = np.random.default_rng(1)
+        for _ in range(400):
+            core.actions[:, 0] = rng.integers(0, 5, 2)
+            core.step(autoreset=True)
+            trace.append(core.state.ints.copy())
+        runs.append(np.stack(trace))
+        if capacity is not None:
+            assert core.state.fields.keys.shape == (3,)
+    assert np.array_equal(runs[0], runs[1])
+    one = core.state.env(1)  # a B = 1 copy holds env 1's fields
+    slot = core.state.fields.slot[1]
+    assert np.array_equal(one.fields.human[one.fields.slot[0]], core.state.fields.human[slot])
