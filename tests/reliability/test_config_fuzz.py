@@ -1,12 +1,13 @@
 """Hypothesis fuzz over every config field of both envs: a ``ValueError`` naming the field, or a valid env
 that steps 100 times with finite observations.
 
-CI runs a few dozen examples per env; the ``slow`` variants run many more.
+CI runs a few dozen examples per env; the ``slow`` variants (``CROWDGRID_LONG_TESTS=1``) run many more.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import fields
 
@@ -21,6 +22,11 @@ from crowdgrid.envs import crowd_nav_v0  # noqa: E402
 from crowdgrid.envs.config import CrowdConfig  # noqa: E402
 from crowdgrid.gridworld import construction_site_v0  # noqa: E402
 from crowdgrid.gridworld.config import GridConfig  # noqa: E402
+
+LONG = pytest.mark.skipif(
+    os.environ.get("CROWDGRID_LONG_TESTS") != "1",
+    reason="long soak / kill / fuzz variant: set CROWDGRID_LONG_TESTS=1 (the suite runs the short one)",
+)
 
 ODD = st.sampled_from(
     [None, "abc", True, False, math.nan, math.inf, -math.inf, -1, 0, 1, 10**9, 1e-9, [1, 2]]
@@ -141,6 +147,7 @@ def test_grid_config_fuzz(overrides):
 
 
 @pytest.mark.slow
+@LONG
 @SLOW
 @given(_crowd_overrides())
 def test_crowd_config_fuzz_long(overrides):
@@ -148,6 +155,7 @@ def test_crowd_config_fuzz_long(overrides):
 
 
 @pytest.mark.slow
+@LONG
 @SLOW
 @given(_overrides(GridConfig, GRID_SKIP - {"width", "height"}))
 def test_grid_config_fuzz_long(overrides):

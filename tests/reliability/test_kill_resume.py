@@ -3,7 +3,8 @@ from the newest complete checkpoint (iteration, timestep counter, λ and Adam st
 stays strictly increasing with no duplicate or missing iteration, run.json keeps the history, and no Ray
 process of the killed driver is left.
 
-CI runs one training killed at two random points; the ``slow`` variant runs 20 kills
+CI runs one training killed at two random points; the ``slow`` variant (``CROWDGRID_LONG_TESTS=1``) runs
+20 kills
 (``CROWDGRID_KILL_TRIALS`` overrides the count).
 """
 
@@ -25,6 +26,11 @@ from pathlib import Path
 import pytest
 
 from crowdgrid.policies import runs
+
+LONG = pytest.mark.skipif(
+    os.environ.get("CROWDGRID_LONG_TESTS") != "1",
+    reason="long soak / kill / fuzz variant: set CROWDGRID_LONG_TESTS=1 (the suite runs the short one)",
+)
 
 pytestmark = pytest.mark.rllib
 pytest.importorskip("ray.rllib")
@@ -171,6 +177,7 @@ def test_kill_and_resume_ci():
 
 
 @pytest.mark.slow
+@LONG
 def test_kill_and_resume_twenty_trials():
     n = int(os.environ.get("CROWDGRID_KILL_TRIALS", "20"))
     res = run_trials(n_kills=n, seed=1, total_iters=2 * n + 4)

@@ -1,5 +1,6 @@
 """Soak: many steps of each env (PettingZoo and vector) with the RSS sampled; memory stays flat and no
-observation is NaN. CI runs a short version; the ``slow`` one runs 10^6 steps of each.
+observation is NaN. CI runs a short version; the ``slow`` one (``CROWDGRID_LONG_TESTS=1``) runs 10^6 steps
+of each.
 
 ``python tests/reliability/test_soak.py 1000000`` prints the figures of the long run.
 """
@@ -7,6 +8,7 @@ observation is NaN. CI runs a short version; the ``slow`` one runs 10^6 steps of
 from __future__ import annotations
 
 import gc
+import os
 import sys
 
 import numpy as np
@@ -16,6 +18,11 @@ from crowdgrid.envs import crowd_nav_v0
 from crowdgrid.envs.vector import CrowdNavVectorEnv
 from crowdgrid.gridworld import construction_site_v0
 from crowdgrid.gridworld.vector import ConstructionSiteVectorEnv
+
+LONG = pytest.mark.skipif(
+    os.environ.get("CROWDGRID_LONG_TESTS") != "1",
+    reason="long soak / kill / fuzz variant: set CROWDGRID_LONG_TESTS=1 (the suite runs the short one)",
+)
 
 
 def rss_mb() -> float:
@@ -95,6 +102,7 @@ def test_short_soak_is_flat_and_finite(kind):
 
 
 @pytest.mark.slow
+@LONG
 @pytest.mark.parametrize("kind", KINDS)
 def test_million_step_soak(kind):
     res = soak(kind, 1_000_000)
