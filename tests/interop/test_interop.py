@@ -99,7 +99,7 @@ def test_supersuit_wrappers_on_both_envs():
     obs, *_ = grid.step({"robot_0": 4})
     assert np.all(np.isfinite(obs["robot_0"]))
     crowd = crowd_nav_v0.parallel_env(obs_mode="flat", num_humans=4)
-    crowd = ss.clip_actions_v0(ss.normalize_obs_v0(ss.dtype_v0(crowd, np.float32)))
+    crowd = ss.clip_actions_v0(ss.frame_stack_v1(ss.dtype_v0(crowd, np.float32), 2))  # flat obs is unbounded
     obs, _ = crowd.reset(seed=0)
     obs, *_ = crowd.step({"robot_0": np.array([5.0, 0.0], np.float32)})  # clipped to the bounded box
     assert np.all(np.isfinite(obs["robot_0"]))

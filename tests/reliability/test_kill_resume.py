@@ -158,7 +158,7 @@ def run_trials(n_kills: int, seed: int, total_iters: int) -> dict[str, float]:
                 assert float(lam) == pytest.approx(float(row["lambda"]), rel=1e-5, abs=1e-6)
                 assert 0 < state["lagrange"]["updates"] <= latest.iteration
                 optim = _find(state, "optimizer") or _find(state, "optimizers")
-                assert optim, "the checkpoint holds no optimizer state"
+                assert optim, f"the checkpoint holds no optimizer state: learner state keys {sorted(state)}"
                 assert float(row["timesteps"]) == pytest.approx(latest.timesteps)
         final = _iterations(out)
         assert final == list(range(1, total_iters + 1)), final
@@ -167,7 +167,8 @@ def run_trials(n_kills: int, seed: int, total_iters: int) -> dict[str, float]:
         assert not ray_processes(ray_tmp)
         return {"kills": kills, "resumes_checked": resumes_checked, "iterations": len(final)}
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if os.environ.get("CROWDGRID_KEEP_KILL_DIR") != "1":  # keep the run for a post-mortem
+            shutil.rmtree(work, ignore_errors=True)
         shutil.rmtree(ray_tmp, ignore_errors=True)
 
 
