@@ -343,7 +343,29 @@ def _clip(command: np.ndarray, v_pref: float) -> np.ndarray:
     return command
 
 
-_PLANNERS: dict[str, Callable[..., RobotPlanner]] = {"orca": ORCARobot, "sf": SocialForceRobot}
+def _lazy(target: str) -> Callable[..., RobotPlanner]:
+    """Factory for ``module:attr``, imported on first use (the seed baselines live in their own modules)."""
+
+    def factory(**kwargs) -> RobotPlanner:
+        import importlib
+
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)(**kwargs)
+
+    factory.__name__ = target.split(":")[1]
+    return factory
+
+
+_PLANNERS: dict[str, Callable[..., RobotPlanner]] = {
+    "orca": ORCARobot,
+    "sf": SocialForceRobot,
+    "lbsgd": _lazy("crowdgrid.agents.lbsgd:LBSGDController"),
+    "igp": _lazy("crowdgrid.agents.igp:IGPPlanner"),
+    "mgigp": _lazy("crowdgrid.agents.igp:MultiGoalIGPPlanner"),
+    "gp-noncoop": _lazy("crowdgrid.agents.igp:NonCooperativeGPPlanner"),
+    "dwa": _lazy("crowdgrid.agents.dwa:ReactivePlanner"),
+    "mpc": _lazy("crowdgrid.agents.mpc:SamplingMPC"),
+}
 
 
 def register_planner(name: str, factory: Callable[..., RobotPlanner]) -> None:

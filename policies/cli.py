@@ -77,7 +77,11 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     e = sub.add_parser("evaluate", help="evaluate a checkpoint or scripted baseline with 95 %% CIs")
-    e.add_argument("policy", help="checkpoint path or baseline name (shortest-path, random; orca, sf)")
+    e.add_argument(
+        "policy",
+        help="checkpoint path or baseline name (shortest-path, random; orca, sf, lbsgd, igp, "
+        "mgigp, gp-noncoop, dwa, mpc)",
+    )
     e.add_argument("env_id")
     e.add_argument("--episodes", type=_positive_int, default=100, help="episodes per seed")
     e.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0])

@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 GRID_BASELINES = ("shortest-path", "random")
-CROWD_BASELINES = ("orca", "sf")
+CROWD_BASELINES = ("orca", "sf", "lbsgd", "igp", "mgigp", "gp-noncoop", "dwa", "mpc")
 
 
 def episode_seeds(seeds: Iterable[int], episodes: int) -> list[int]:
