@@ -63,11 +63,14 @@ class GPHyperparameters:
                 raise ValueError(f"GPHyperparameters.{name} must be finite and > 0, got {value}")
 
 
-# Fitted by bench/fit_gp_hyperparameters.py (marginal likelihood, L-BFGS) on windows of 16 positions
-# (8 observed + 8 predicted at dt = 0.25 s) from crowdgrid/CrowdNav-v0 episodes with the ORCA robot.
-HUMAN_GP = GPHyperparameters(length=1.0, sigma_m=0.3, sigma_l=1.0, sigma_n=0.02)
+# Fitted by `python bench/fit_gp_hyperparameters.py` (30 episodes of crowdgrid/CrowdNav-v0 with the ORCA
+# robot, test seed 100; marginal likelihood, L-BFGS-B, σ_n bounded below by 0.01 m) on windows of 16
+# positions (8 observed + 8 predicted, dt = 0.25 s): 5585 human and 289 robot training windows. Held out
+# (last 20 % of episodes), the 8-step GP posterior mean has ADE / FDE 0.140 / 0.324 m for humans against
+# constant velocity's 0.111 / 0.257 m (robot: 0.319 / 0.698 m against 0.287 / 0.636 m).
+HUMAN_GP = GPHyperparameters(length=2.436, sigma_m=0.335, sigma_l=0.4866, sigma_n=0.01)
 """Hyperparameters of the humans' GP (ORCA humans of ``crowdgrid/CrowdNav-v0``)."""
-ROBOT_GP = GPHyperparameters(length=1.0, sigma_m=0.3, sigma_l=1.0, sigma_n=0.02)
+ROBOT_GP = GPHyperparameters(length=2.35, sigma_m=0.4799, sigma_l=0.5232, sigma_n=0.01)
 """Hyperparameters of the robot's GP (tracks of the ORCA reference robot)."""
 
 

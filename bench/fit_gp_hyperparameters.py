@@ -10,12 +10,21 @@ is noiseless, so the unconstrained optimum drives σ_n to the bound anyway), and
 (the last 20 % of episodes), the 8-step ADE/FDE of the GP posterior mean from the 8 observed positions next
 to constant velocity.
 
+Output of the default run (30 episodes, 378 s on the loaded 2-core machine, mostly simulation)::
+
+    HUMAN_GP: 5585 training windows, fit in 1.8 s, mean log-likelihood 67.17 nats/window
+      HUMAN_GP = GPHyperparameters(length=2.436, sigma_m=0.335, sigma_l=0.4866, sigma_n=0.01)
+      held out (1313 windows): GP mean ADE 0.140 m FDE 0.324 m; CV ADE 0.111 m FDE 0.257 m
+    ROBOT_GP: 289 training windows, fit in 0.5 s, mean log-likelihood 60.86 nats/window
+      ROBOT_GP = GPHyperparameters(length=2.35, sigma_m=0.4799, sigma_l=0.5232, sigma_n=0.01)
+      held out (66 windows): GP mean ADE 0.319 m FDE 0.698 m; CV ADE 0.287 m FDE 0.636 m
+
 The values it prints are stored as :data:`crowdgrid.agents.gp.HUMAN_GP` and
 :data:`~crowdgrid.agents.gp.ROBOT_GP`.
 
 Usage::
 
-    nice -n 19 python bench/fit_gp_hyperparameters.py                 # 60 episodes (the stored values)
+    nice -n 19 python bench/fit_gp_hyperparameters.py                 # 30 episodes (the stored values)
     nice -n 19 python bench/fit_gp_hyperparameters.py --episodes 10    # quick look
 """
 
@@ -36,7 +45,7 @@ from crowdgrid.envs.evaluation import episode_seeds, make_crowd_env
 class Args:
     """Command-line arguments."""
 
-    episodes: int = 60
+    episodes: int = 30
     """Episodes of the ORCA robot in crowdgrid/CrowdNav-v0."""
     seed: int = 100
     """Test seed of the episode schedule (not one of the evaluation seeds 0-4)."""
