@@ -15,7 +15,7 @@ one batched LAPACK call (instead of one factorisation per history pattern).
 
 **Interaction potential** ψ = Π_{a<b} Π_τ (1 − α exp(−‖f_a(τ) − f_b(τ)‖²/(2h²))) over the robot and the
 humans within ``neighbor_dist`` (``squared=False``: the seed's printed, unsquared distance). Terms with
-α e^{−q} < e^{−30} (far-apart pairs) are skipped; the log-weight error this makes is below 10⁻¹¹ per term.
+α e^{−q} < e^{−20} (far-apart pairs) are skipped; the log-weight error this makes is below 3·10⁻⁹ per term.
 
 **IGP** (:class:`IGPPlanner`): N = 500 joint samples F = μ + Lε, log w_l = Σ_{a<b,τ} log(1 − α e^{−d²/(2h²)})
 (a compiled loop over samples instead of numpy chunks of 100), w = softmax(log w), l* = argmax w
@@ -60,8 +60,8 @@ __all__ = [
 
 MISSING_NOISE = 1e8
 """Noise variance [m²] that encodes a missing observation (no influence on the posterior)."""
-LOG_TERM_CUTOFF = 30.0
-"""A pair-step term is skipped when α e^{−q} < e^{−LOG_TERM_CUTOFF}."""
+LOG_TERM_CUTOFF = 20.0
+"""A pair-step term is skipped when α e^{−q} < e^{−LOG_TERM_CUTOFF} (its log is then > −2·10⁻⁹)."""
 
 
 class LowESSWarning(RuntimeWarning):
@@ -94,19 +94,54 @@ def _pair_log_weights(samples, alpha, inv_2h2, squared, cutoff):  # pragma: no c
 
 @njit(cache=True)
 def _noncoop_scores(robot, humans, alpha, inv_2h2, squared, cutoff):  # pragma: no cover - compiled
+    # humans: (n, K, N_h, 2), sample axis innermost. A (human, step) whose human samples all lie farther
+    # from the robot sample than the cutoff distance (bounding circle test) contributes 0 and is skipped.
     n_robot, n_steps, _ = robot.shape
-    n_human_samples, n_humans = humans.shape[0], humans.shape[1]
+    n_humans, n_human_samples = humans.shape[0], humans.shape[2]
+    centre = np.zeros((n_humans, n_steps, 2))
+    spread = np.zeros((n_humans, n_steps))
+    for h in range(n_humans):
+        for k in range(n_steps):
+            cx = 0.0
+            cy = 0.0
+            for m in range(n_human_samples):
+                cx += humans[h, k, m, 0]
+                cy += humans[h, k, m, 1]
+            cx /= n_human_samples
+            cy /= n_human_samples
+            far = 0.0
+            for m in range(n_human_samples):
+                d = math.hypot(humans[h, k, m, 0] - cx, humans[h, k, m, 1] - cy)
+                far = max(far, d)
+            centre[h, k, 0] = cx
+            centre[h, k, 1] = cy
+            spread[h, k] = far
+    reach = math.sqrt(cutoff / inv_2h2) if squared else cutoff / inv_2h2  # distance where q = cutoff
     out = np.empty(n_robot)
     values = np.empty(n_human_samples)
+    product = np.empty(n_human_samples)  # Π of the factors not yet moved into ``values`` (no log per term)
     for sample in range(n_robot):
+        values[:] = 0.0
+        product[:] = 1.0
+        for h in range(n_humans):
+            for k in range(n_steps):
+                rx = robot[sample, k, 0]
+                ry = robot[sample, k, 1]
+                if math.hypot(rx - centre[h, k, 0], ry - centre[h, k, 1]) - spread[h, k] >= reach:
+                    continue
+                for m in range(n_human_samples):
+                    dx = rx - humans[h, k, m, 0]
+                    dy = ry - humans[h, k, m, 1]
+                    d2 = dx * dx + dy * dy
+                    q = (d2 if squared else math.sqrt(d2)) * inv_2h2
+                    if q < cutoff:
+                        product[m] *= 1.0 - alpha * math.exp(-q)
+            for m in range(n_human_samples):  # underflow guard, once per human: factors >= (1 - α)^K
+                if product[m] < 1e-200:
+                    values[m] += math.log(product[m])
+                    product[m] = 1.0
         for m in range(n_human_samples):
-            total = 0.0
-            for h in range(n_humans):
-                for k in range(n_steps):
-                    dx = robot[sample, k, 0] - humans[m, h, k, 0]
-                    dy = robot[sample, k, 1] - humans[m, h, k, 1]
-                    total += _log_term(dx * dx + dy * dy, alpha, inv_2h2, squared, cutoff)
-            values[m] = total
+            values[m] += math.log(product[m])
         top = values.max()
         out[sample] = top + math.log(np.mean(np.exp(values - top)))
     return out
@@ -143,9 +178,9 @@ def noncooperative_scores(
     """
     _check_interaction(alpha, h)
     robot = np.ascontiguousarray(robot, dtype=np.float64)
-    humans = np.ascontiguousarray(humans, dtype=np.float64)
     if alpha == 0.0 or humans.shape[1] == 0:
         return np.zeros(robot.shape[0])
+    humans = np.ascontiguousarray(np.transpose(humans, (1, 2, 0, 3)), dtype=np.float64)  # (n, K, N_h, 2)
     return _noncoop_scores(robot, humans, float(alpha), 1.0 / (2.0 * h * h), bool(squared), _cutoff(alpha))
 
 
@@ -329,14 +364,22 @@ def sample_trajectories(
 ) -> np.ndarray:
     """(count, A, K, 2) samples: per agent a component c ~ weights[a], then μ_c + L_c ε."""
     n_agents, components, horizon, _ = mean.shape
-    eps = rng.standard_normal((count, n_agents, horizon, 2))
-    if components == 1:
-        return mean[None, :, 0] + np.einsum("akj,najd->nakd", chol[:, 0], eps)
-    cum = np.cumsum(weights, axis=1)
-    u = rng.random((count, n_agents))
-    comp = np.minimum((u[..., None] > cum[None]).sum(axis=-1), components - 1)  # (count, A)
-    agents = np.arange(n_agents)[None, :]
-    return mean[agents, comp] + np.einsum("nakj,najd->nakd", chol[agents, comp], eps)
+    eps = rng.standard_normal((n_agents, horizon, count * 2))  # one batched matmul per component
+    out = None
+    comp = None
+    if components > 1:
+        cum = np.cumsum(weights, axis=1)
+        u = rng.random((count, n_agents))
+        comp = np.minimum((u[..., None] > cum[None]).sum(axis=-1), components - 1)  # (count, A)
+    for c in range(components):
+        if comp is not None and not np.any(comp == c):
+            continue
+        draw = np.matmul(chol[:, c], eps).reshape(n_agents, horizon, count, 2)
+        draw = np.transpose(draw, (2, 0, 1, 3)) + mean[None, :, c]  # (count, A, K, 2)
+        if comp is None:
+            return draw
+        out = draw if out is None else np.where((comp == c)[..., None, None], draw, out)
+    return out
 
 
 class IGPPlanner:
