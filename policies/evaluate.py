@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 GRID_BASELINES = ("shortest-path", "random")
-CROWD_BASELINES = ("orca", "sf")
+CROWD_BASELINES = ("orca", "sf", "lbsgd", "igp", "mgigp", "gp-noncoop", "dwa", "mpc")
 
 
 # --- policies ---
