@@ -111,7 +111,9 @@ def summarise(run: dict, competence: float) -> dict:
         if reached is None and math.isfinite(s) and s >= competence:
             reached = (wall, r["timesteps"])
     p = run["preset"]
-    sgd_steps = p.get("num_epochs", math.nan) * p.get("train_batch_size", math.nan) / p.get("minibatch_size", 1)
+    sgd_steps = (
+        p.get("num_epochs", math.nan) * p.get("train_batch_size", math.nan) / p.get("minibatch_size", 1)
+    )
     tail = rows[-20:]
     learn = sum(r["learn_s"] for r in tail) / len(tail)
     iter_s = sum(r["iter_s"] for r in tail) / len(tail)
@@ -142,7 +144,8 @@ def plot(summaries: list[dict], seeds: dict, path: Path) -> None:
     for name, (xs, ys) in seeds.items():
         label = "seed: GenSafeNav Ours_GST" if name == "Ours_GST" else "seed: CrowdNav++ PPO settings"
         axes[0, 0].plot(xs, ys, "k-" if name == "Ours_GST" else "k:", lw=1.5, label=label)
-    panels = (("ret", "training return (last 500 episodes)"), ("succ", "training success (last 500 episodes)"),
+    panels = (("ret", "training return (last 500 episodes)"),
+              ("succ", "training success (last 500 episodes)"),
               ("cost", "episode cost (last 500 episodes)"), ("lam", "Lagrange multiplier λ"))  # fmt: skip
     for s in summaries:
         for ax, (key, title) in zip(axes.flat, panels):
@@ -198,7 +201,8 @@ def main() -> None:
         lam = s["lam"][-1]
         print(
             f"| {s['name']} | {s['steps'][-1] / 1e6:.2f} M | {s['wall'] / 3600:.2f} | {s['ret'][-1]:.1f} | "
-            f"{s['succ'][-1]:.2f} | {s['cost'][-1]:.2f} | {'–' if not math.isfinite(lam) else f'{lam:.2f}'} | "
+            f"{s['succ'][-1]:.2f} | {s['cost'][-1]:.2f} | "
+            f"{'–' if not math.isfinite(lam) else f'{lam:.2f}'} | "
             f"{reached} | {s['steps_per_s']:.0f} | {s['sgd_ms']:.1f} | {s['sample_us']:.0f} |"
         )
     if args.output:

@@ -1,9 +1,9 @@
 """PPO's loss with the seed's clipped value loss, for both crowdgrid learners.
 
 RLlib's PPO value term is ``vf_loss_coeff · mean(min((V − R)², vf_clip_param))``: it clips the *squared
-error*, so once the critic is far off its gradient vanishes. The crowd seed (GenSafeNav, ``rl/ppo/ppo_lag.py``;
-CrowdNav++ and the PPO code both descend from) clips the *change of the value* instead, relative to the value
-at sampling time V_old, with the policy's clip ε:
+error*, so once the critic is far off its gradient vanishes. The crowd seed (GenSafeNav,
+``rl/ppo/ppo_lag.py``, as CrowdNav++ and the PPO code it descends from) clips the *change of the value*
+instead, relative to the value at sampling time V_old, with the policy's clip ε:
 
     L_V = max((V − R)², (V_old + clip(V − V_old, −ε_v, ε_v) − R)²)
 

@@ -91,10 +91,26 @@ def test_train_crowd_resumes_from_its_full_checkpoint(tmp_path):
     import csv
 
     tiny = [
-        *("--presets", "ours", "--output", str(tmp_path / "runs"), "--tag", "tiny", "--checkpoint-every", "1"),
+        *(
+            "--presets",
+            "ours",
+            "--output",
+            str(tmp_path / "runs"),
+            "--tag",
+            "tiny",
+            "--checkpoint-every",
+            "1",
+        ),
         *("--set", "num_humans=3", "--set", "max_steps=12"),
         *("--override", "num_envs_per_env_runner=2", "--override", "train_batch_size=32"),
-        *("--override", "minibatch_size=32", "--override", "num_epochs=1", "--override", "model.max_seq_len=17"),
+        *(
+            "--override",
+            "minibatch_size=32",
+            "--override",
+            "num_epochs=1",
+            "--override",
+            "model.max_seq_len=17",
+        ),
         *("--override", "model.embed_dim=8", "--override", "model.gru_hidden=8"),
     ]
     _run("train_crowd.py", *tiny, "--stop-timesteps", "64", tmp_path=tmp_path)

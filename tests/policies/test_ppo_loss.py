@@ -1,4 +1,4 @@
-"""The seed's clipped value loss and J_c window: formulas on hand-built numbers, then wired into the learners."""
+"""The seed's clipped value loss and J_c window: formulas on hand-built numbers, then in the learners."""
 
 from __future__ import annotations
 
@@ -77,7 +77,9 @@ def clipped_setup():
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
     from tiny_grid import tiny_config
 
-    cfg = tiny_config(cost_limit=1.0, lambda_init=0.5, lagrange_lr=0.1, lambda_optimizer="sgd", value_clip=0.2)
+    cfg = tiny_config(
+        cost_limit=1.0, lambda_init=0.5, lagrange_lr=0.1, lambda_optimizer="sgd", value_clip=0.2
+    )
     return SingleAgentEnvRunner(config=cfg), cfg
 
 
@@ -92,7 +94,11 @@ def test_old_values_are_the_sampling_time_values(clipped_setup):
     learner = cfg.build_learner(spaces=runner.get_spaces())
     episodes = runner.sample(num_timesteps=60)
     batch = learner._learner_connector(
-        rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
+        rl_module=learner.module,
+        batch={},
+        episodes=copy.deepcopy(episodes),
+        shared_data={},
+        metrics=learner.metrics,
     )[DEFAULT_MODULE_ID]
     assert OLD_VALUES in batch
     assert batch[OLD_VALUES].shape == batch[Postprocessing.VALUE_TARGETS].shape
