@@ -58,3 +58,4 @@ nav:
       - Crowd baselines and throughput: results/crowd-baselines-throughput.md
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
+      - Crowd training against the seed's curve: results/crowd-training-seed-parity.md
