@@ -10,8 +10,8 @@ heads to its goal and episodes auto-reset):
 
 * ``pettingzoo``: ``crowd_nav_v0.parallel_env()``, one env;
 * ``core B=...``: the batched core (``sim.make_state`` / ``sim.step`` with ``reset_envs``);
-* ``core B=256 prange``: the same with the ``prange`` ORCA kernel (``sim.ORCA_PRANGE``), side by side with
-  the serial default, interleaved run by run so both see the same load;
+* ``core B=256 prange``: the same with the ``prange`` ORCA kernel (``StepPlan.orca_parallel``), side by
+  side with the serial default, interleaved run by run so both see the same load;
 * ``vector B=256``: ``CrowdNavVectorEnv``;
 * ``parts``: µs of CPU per call of each piece of one PettingZoo step (B = 1), and per env-step of the pieces
   of a B = 256 core step (``--parts-only`` prints just these).
@@ -88,8 +88,11 @@ def core_block(batch: int, prange: bool = False) -> Callable[[], int]:
     from crowdgrid.envs import sim
     from crowdgrid.envs.config import CrowdConfig
 
-    cfg = CrowdConfig.preset("default")  # a fresh config object: the ORCA kernel choice is cached per config
-    state = sim.make_state(cfg, batch)
+    cfg = CrowdConfig.preset("default")
+    if hasattr(sim, "set_plan"):  # the ORCA kernel choice lives on the state's step plan
+        state = sim.make_state(cfg, batch, orca_parallel=prange)
+    else:  # checkouts with the module-level toggle (A/B runs against older revisions)
+        state = sim.make_state(cfg, batch)
     rngs = [np.random.default_rng(i) for i in range(batch)]
     sim.reset(state, rngs)
     done = np.zeros(batch, bool)
@@ -97,8 +100,9 @@ def core_block(batch: int, prange: bool = False) -> Callable[[], int]:
 
     def block(k: int = max(1, 2000 // batch)) -> int:
         nonlocal done
-        old = sim.ORCA_PRANGE
-        sim.ORCA_PRANGE = flag["prange"]
+        old = getattr(sim, "ORCA_PRANGE", None)
+        if old is not None:
+            sim.ORCA_PRANGE = flag["prange"]
         try:
             for _ in range(k):
                 d = state.robot_goal - state.robot_position
@@ -106,7 +110,8 @@ def core_block(batch: int, prange: bool = False) -> Callable[[], int]:
                 res = sim.step(state, actions, rngs, reset_envs=done)
                 done = res.terminated | res.truncated
         finally:
-            sim.ORCA_PRANGE = old
+            if old is not None:
+                sim.ORCA_PRANGE = old
         return k * batch
 
     block()
@@ -141,7 +146,7 @@ def parts(n: int = 3000) -> list[tuple[str, float]]:
         env.step({ROBOT: np.array([0.1, 0.1], np.float32)})
     s = env.core_state
     urng = np.random.default_rng(0)
-    plan = sim._plan(s.config)
+    plan = sim.plan_of(s) if hasattr(sim, "plan_of") else sim._plan(s.config)
     pipe = s.uncertainty
     act = {ROBOT: np.array([0.1, 0.1], np.float32)}
 
@@ -182,7 +187,7 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
     for _ in range(10):
         res = sim.step(state, np.full((batch, 2), 0.3), rngs, reset_envs=done)
         done = res.terminated | res.truncated
-    plan = sim._plan(cfg)
+    plan = sim.plan_of(state) if hasattr(sim, "plan_of") else sim._plan(cfg)
     a = plan.orca_args
     urng = np.random.default_rng(0)
     pipe = state.uncertainty

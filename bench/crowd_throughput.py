@@ -52,9 +52,8 @@ def bench_pettingzoo(runs: int, seconds: float, **config) -> tuple[float, list[f
 
 
 def bench_core(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float]:
-    from crowdgrid.envs import sim
 
-    return measure(core_block(batch, prange=sim.ORCA_PRANGE), runs, seconds)
+    return measure(core_block(batch, prange=False), runs, seconds)
 
 
 def bench_vector(batch: int, runs: int, seconds: float) -> tuple[float, list[float], float] | None:

@@ -19,12 +19,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["intrusion_cost", "intrusion_depth"]
+__all__ = ["intrusion_cost", "intrusion_depth", "intrusion_kernel"]
 
 
 @njit(cache=True)
-def _intrusion(robot_position, robot_radius, human_position, human_radius, visible, predictions, radius,
-               prediction_valid, comfort, out_current, out_predicted):  # fmt: skip
+def intrusion_kernel(robot_position, robot_radius, human_position, human_radius, visible, predictions, radius,
+                     prediction_valid, comfort, out_current, out_predicted):  # fmt: skip
+    """The one cost kernel: deepest intrusion [m] of each env's robot into the current comfort circles
+    (``out_current``) and the predicted conformal circles (``out_predicted``), both (B,); unchecked inputs
+    (:func:`intrusion_cost` validates and scales)."""
     B, N = visible.shape
     Kp = predictions.shape[2]
     for b in range(B):
@@ -104,7 +107,7 @@ def intrusion_depth(
         raise ValueError(f"comfort must be >= 0 [m], got {comfort}")
     current = np.empty(B)
     predicted = np.empty(B)
-    _intrusion(robot_position, robot_radius, human_position, human_radius, visible, predictions, radius,
+    intrusion_kernel(robot_position, robot_radius, human_position, human_radius, visible, predictions, radius,
                prediction_valid, float(comfort), current, predicted)  # fmt: skip
     return current, predicted
 

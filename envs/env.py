@@ -18,9 +18,9 @@ from crowdgrid.envs import sim
 from crowdgrid.envs.config import CrowdConfig, apply_max_cycles
 from crowdgrid.envs.infos import episode_infos, row, step_infos, zero_infos
 from crowdgrid.envs.observation import (
-    _fill_observation,
     _layout,
     dict_space,
+    fill_observation,
     flat_observation,
     flat_space,
 )
@@ -319,10 +319,10 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         position, velocity, goal = take(s.position), take(s.velocity), take(s.goal)
         radius, v_pref = take(s.radius), take(s.v_pref)
         visible = np.empty((1, N), bool)
-        sim._visibility(position, radius, float(cfg.sensor_range), visible)
+        sim.visibility(position, radius, float(cfg.sensor_range), visible)
         K = cfg.obs_steps
         out = np.empty((1, cfg.flat_size))
-        _fill_observation(
+        fill_observation(
             position, velocity, goal, radius, v_pref, visible, np.zeros((1, N, K, 2)), np.zeros((1, N), bool),
             np.zeros((1, N, K)), cfg.max_observed_humans, cfg.padding_value, out,
         )  # fmt: skip

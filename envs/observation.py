@@ -36,6 +36,7 @@ from crowdgrid.envs.state import CrowdState
 __all__ = [
     "OBS_KEYS",
     "dict_space",
+    "fill_observation",
     "flat_observation",
     "flat_space",
     "flatten_obs",
@@ -132,7 +133,7 @@ def unflatten_obs(flat: np.ndarray, config: CrowdConfig | None = None) -> dict[s
 
 
 @njit(cache=True)
-def _fill_observation(
+def fill_observation(
     position, velocity, goal, radius, v_pref, visible, predictions, valid, conf, n_obs, pad, out
 ):  # pragma: no cover
     """Write the flat observation rows (B, 10 + N_o(3K + 3)) in spec §3 order (see observation.py)."""
@@ -208,7 +209,7 @@ def flat_observation(state: CrowdState) -> np.ndarray:
     """
     cfg = state.config
     out = np.empty((state.num_envs, cfg.flat_size), np.float32)
-    _fill_observation(
+    fill_observation(
         state.position,
         state.velocity,
         state.goal,

@@ -138,23 +138,22 @@ def rng_arg(rng: np.random.Generator):
 
 _NO_EDGES = np.zeros((0, 4))
 _NO_STARTS = np.zeros(1, np.int64)
-_OBSTACLE_ARRAYS: dict[int, tuple[object, np.ndarray, np.ndarray]] = {}
 
 
 def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
     """``config.obstacles`` as Numba-friendly arrays: ``edges`` (E, 4) [x0, y0, x1, y1] [m] and ``starts``
-    (P + 1,) int64 (polygon p owns edges ``starts[p]:starts[p + 1]``). Empty arrays without obstacles."""
-    entry = _OBSTACLE_ARRAYS.get(id(config))
-    if entry is not None and entry[0] is config:
-        return entry[1], entry[2]
+    (P + 1,) int64 (polygon p owns edges ``starts[p]:starts[p + 1]``). Empty arrays without obstacles.
+
+    Built once per state (``state.plan.obstacle_edges`` / ``obstacle_starts``, :mod:`crowdgrid.envs.plan`);
+    the functions below read them from there."""
     if not config.obstacles:
-        edges, starts = _NO_EDGES, _NO_STARTS
-    else:
-        edges, starts = polygon_edges(config.obstacles)
-    if len(_OBSTACLE_ARRAYS) > 64:
-        _OBSTACLE_ARRAYS.clear()
-    _OBSTACLE_ARRAYS[id(config)] = (config, edges, starts)
-    return edges, starts
+        return _NO_EDGES, _NO_STARTS
+    return polygon_edges(config.obstacles)
+
+
+def _obstacles(state: CrowdState) -> tuple[np.ndarray, np.ndarray]:
+    """The state's obstacle arrays (from its step plan)."""
+    return state.plan.obstacle_edges, state.plan.obstacle_starts
 
 
 @njit(cache=True)
@@ -170,11 +169,11 @@ def obstacle_distance(x, y, edges, starts):  # pragma: no cover
     return -best if inside else best
 
 
-def _free(config: CrowdConfig, point: np.ndarray, clearance: float) -> bool:
+def _free(state: CrowdState, point: np.ndarray, clearance: float) -> bool:
     """True if ``point`` (2,) is at least ``clearance`` [m] outside every obstacle (always without any)."""
-    if not config.obstacles:
+    if not state.config.obstacles:
         return True
-    edges, starts = obstacle_arrays(config)
+    edges, starts = _obstacles(state)
     return obstacle_distance(float(point[0]), float(point[1]), edges, starts) >= clearance
 
 
@@ -388,7 +387,7 @@ def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, p
         side = 1.0 if rng.random() < 0.5 else -1.0
         start = np.array([side * rng.uniform(0.0, half), rng.uniform(-half, half)])
         if _clear(start, state.position[b, others], md) and _free(
-            cfg, start, state.radius[b, h] + cfg.spawn_clearance
+            state, start, state.radius[b, h] + cfg.spawn_clearance
         ):
             ok = True
             break
@@ -407,7 +406,7 @@ def _square_goal(state: CrowdState, b: int, h: int, rng: np.random.Generator, pl
     for _ in range(_MAX_TRIES):
         goal = np.array([-side * rng.uniform(0.0, half), rng.uniform(-half, half)])
         if _clear(goal, state.goal[b, others], md) and _free(
-            cfg, goal, state.radius[b, h] + cfg.spawn_clearance
+            state, goal, state.radius[b, h] + cfg.spawn_clearance
         ):
             ok = True
             break
@@ -428,7 +427,7 @@ def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, pl
     ok = False
     for _ in range(_MAX_TRIES):
         p = rng.uniform(-lim, lim, 2)
-        if _clear(p, pts, md) and _free(cfg, p, state.radius[b, h] + cfg.spawn_clearance):
+        if _clear(p, pts, md) and _free(state, p, state.radius[b, h] + cfg.spawn_clearance):
             ok = True
             break
     state.position[b, h] = p
@@ -441,7 +440,7 @@ def _dense_waypoint(state: CrowdState, b: int, h: int, rng: np.random.Generator)
     lim = DENSE_HALF_WIDTH - state.radius[b, h]
     for _ in range(_MAX_TRIES):
         state.goal[b, h] = rng.uniform(-lim, lim, 2)
-        if _free(cfg, state.goal[b, h], state.radius[b, h] + cfg.spawn_clearance):
+        if _free(state, state.goal[b, h], state.radius[b, h] + cfg.spawn_clearance):
             break
 
 
@@ -468,7 +467,7 @@ def _spawn_group(state: CrowdState, b: int, g: int, rng: np.random.Generator, pl
     for _ in range(_MAX_TRIES):
         centre = _circle_point(cfg, rng)
         room = extent + cfg.spawn_clearance
-        if _clear(centre, pts, md2) and _free(cfg, centre, room) and _free(cfg, -centre, room):
+        if _clear(centre, pts, md2) and _free(state, centre, room) and _free(state, -centre, room):
             ok = True
             break
     goal = -centre
@@ -493,13 +492,13 @@ def _reset_robot(state: CrowdState, b: int, rng: np.random.Generator) -> None:
     if cfg.layout == "dense":
         state.position[b, N] = (-3.0, 0.0)
         state.goal[b, N] = (3.0, 0.0)
-        if not (_free(cfg, state.position[b, N], room) and _free(cfg, state.goal[b, N], room)):
+        if not (_free(state, state.position[b, N], room) and _free(state, state.goal[b, N], room)):
             raise ValueError(
                 "CrowdConfig.obstacles cover the dense layout's robot start (-3, 0) or goal (3, 0)"
             )
         return
     a = float(cfg.arena_half_width)
-    edges, starts = obstacle_arrays(cfg)
+    edges, starts = _obstacles(state)
     ok = _robot_start_goal(
         rng_arg(rng), a, float(cfg.robot_min_start_goal), float(room), edges, starts, _MAX_TRIES,
         state.position[b, N], state.goal[b, N],
@@ -560,7 +559,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
             float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
             float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            *obstacle_arrays(cfg),
+            *_obstacles(state),
         )  # fmt: skip
         if not ok:
             raise ValueError(f"CrowdConfig.num_humans is too high to place people ({N} humans); lower it")
@@ -600,7 +599,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             md2 = np.concatenate([md, md])
             for _ in range(_MAX_TRIES):
                 goal = _goal_change_point(cfg, s, rng)
-                if _clear(goal, pts, md2) and _free(cfg, goal, extent + cfg.spawn_clearance):
+                if _clear(goal, pts, md2) and _free(state, goal, extent + cfg.spawn_clearance):
                     break
             state.goal[b, members] = goal
         return
@@ -608,7 +607,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         _circle_goal_change_env(
             rng_arg(rng), state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
             float(cfg.goal_change_prob), float(cfg.goal_change_noise), float(cfg.circle_radius),
-            float(cfg.spawn_clearance), _MAX_TRIES, *obstacle_arrays(cfg),
+            float(cfg.spawn_clearance), _MAX_TRIES, *_obstacles(state),
         )  # fmt: skip
         return
     for h in range(N):
@@ -623,7 +622,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         md2 = np.concatenate([md, md])
         for _ in range(_MAX_TRIES):
             goal = _goal_change_point(cfg, float(state.v_pref[b, h]), rng)
-            if _clear(goal, pts, md2) and _free(cfg, goal, state.radius[b, h] + cfg.spawn_clearance):
+            if _clear(goal, pts, md2) and _free(state, goal, state.radius[b, h] + cfg.spawn_clearance):
                 break
         state.goal[b, h] = goal
 
@@ -667,7 +666,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
             float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
             float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            mask, *obstacle_arrays(cfg),
+            mask, *_obstacles(state),
         )  # fmt: skip
         return mask
     arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)

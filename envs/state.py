@@ -51,6 +51,8 @@ class CrowdState:
     conformal_radius: np.ndarray  # (B, N, K) [m] conformal radii r_{h,k}
     uncertainty: Any = None
     """``crowdgrid.envs.uncertainty.UncertaintyPipeline`` (history, predictions and DtACI state) or None."""
+    plan: Any = None
+    """``crowdgrid.envs.plan.StepPlan``: the config's constants for the step (set by ``sim.make_state``)."""
 
     @property
     def num_envs(self) -> int:

@@ -33,7 +33,7 @@ from numba import njit
 
 from crowdgrid.envs.prediction import HISTORY_LENGTH, PREDICTOR_NAMES, make_predictor
 
-__all__ = ["UNCERTAINTY_NAMES", "UncertaintyPipeline", "UncertaintyState"]
+__all__ = ["UNCERTAINTY_NAMES", "UncertaintyPipeline", "UncertaintyState", "observe_cv_fused"]
 
 UNCERTAINTY_NAMES = ("dtaci", "aci", "none")
 _DTACI_GAMMAS = (0.05, 0.1, 0.2)  # [m], GenSafeNav's expert step sizes
@@ -186,7 +186,7 @@ def _publish_store(
 
 
 @njit(cache=True)
-def _observe_cv_fused(
+def observe_cv_fused(
     positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
     gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
     history, history_mask, scores, score_valid, covered,
@@ -398,14 +398,14 @@ class UncertaintyPipeline:
         if mask.any():
             self._clear_fast(mask, self._no_index, False)
 
-    def _observe_cv(self, positions: np.ndarray, visible: np.ndarray, rng: np.random.Generator) -> None:
+    def observe_cv(self, positions: np.ndarray, visible: np.ndarray, rng: np.random.Generator) -> None:
         """:meth:`observe` for the CV predictor (K ≥ 1) without argument checks or copies, for callers whose
         arrays are well-typed by construction (the crowd env's (B, N, 2) float64 position view and (B, N)
         bool visibility). Same results."""
-        _observe_cv_fused(positions, visible, *self._cv_args(rng))
+        observe_cv_fused(positions, visible, *self.cv_args(rng))
 
-    def _cv_args(self, rng: np.random.Generator) -> tuple:
-        """The arguments of ``_observe_cv_fused`` after (positions, visible), drawing this step's DtACI
+    def cv_args(self, rng: np.random.Generator) -> tuple:
+        """The arguments of ``observe_cv_fused`` after (positions, visible), drawing this step's DtACI
         uniforms from ``rng`` (nothing is drawn in ``"mean"`` mode or without uncertainty). For callers that
         fuse the CV step into a larger Numba kernel (the crowd env's step)."""
         s = self.state
@@ -444,7 +444,7 @@ class UncertaintyPipeline:
         has_unc = self._has_uncertainty
         uniforms = rng.random((B, N, K)) if self._sampled else self._zeros
         if K and self.predictor_name == "cv":
-            _observe_cv_fused(
+            observe_cv_fused(
                 positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights,
                 s.index, self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, has_unc, uniforms,
                 s.history, s.history_mask, s.scores, s.score_valid, s.covered,

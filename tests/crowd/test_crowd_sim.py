@@ -232,13 +232,14 @@ def test_fused_step_tail_matches_call_by_call(monkeypatch, fields):
     # The common-case step (no reset/respawn) runs visibility, CV + DtACI, cost and the observation in one
     # Numba call; the call-by-call path must give bit-identical episodes, and the fused path must be taken.
     calls = []
-    kernel = sim._sense_cost_fill
-    monkeypatch.setattr(sim, "_sense_cost_fill", lambda *a: calls.append(1) or kernel(*a))
+    kernel = sim.sense_cost_fill
+    monkeypatch.setattr(sim, "sense_cost_fill", lambda *a: calls.append(1) or kernel(*a))
     fused = _rollout(crowd_nav_v0.parallel_env(**fields), 11, 250)
     assert len(calls) > 150
-    monkeypatch.setattr(sim, "TAIL_FUSED", False)
     del calls[:]
-    plain = _rollout(crowd_nav_v0.parallel_env(**fields), 11, 250)
+    env = crowd_nav_v0.parallel_env(**fields)
+    sim.set_plan(env.core_state, fused=False)
+    plain = _rollout(env, 11, 250)
     assert not calls
     _equal(fused, plain)
 

@@ -152,11 +152,17 @@ def _robot_policy(rng: np.random.Generator, position: np.ndarray, goal: np.ndarr
     return d / n + rng.normal(0.0, 0.6, 2)
 
 
-def crowd_parallel_case(config: dict[str, Any], steps: int = CROWD_STEPS, seed: int = 7) -> dict[str, str]:
-    """Fingerprint of the PettingZoo crowd env: episodes back to back for ``steps`` steps."""
+def crowd_parallel_case(
+    config: dict[str, Any], steps: int = CROWD_STEPS, seed: int = 7, *, fused: bool = True
+) -> dict[str, str]:
+    """Fingerprint of the PettingZoo crowd env: episodes back to back for ``steps`` steps (``fused=False``:
+    the step's call-by-call path instead of its fused kernels; same digests expected)."""
+    from crowdgrid.envs import sim
     from crowdgrid.envs.crowd_nav_v0 import parallel_env
 
     env = parallel_env(max_steps=steps, **config)
+    if not fused:
+        sim.set_plan(env.core_state, fused=False)
     rec = Recorder(*_CROWD_PARTS)
     policy_rng = np.random.default_rng(seed + 1000)
     obs, infos = env.reset(seed=seed)
@@ -186,11 +192,14 @@ def crowd_parallel_case(config: dict[str, Any], steps: int = CROWD_STEPS, seed: 
     return rec.result()
 
 
-def crowd_vector_case(config: dict[str, Any], seed: int = 11) -> dict[str, str]:
-    """Fingerprint of the batched crowd env (NEXT_STEP auto-resets included)."""
+def crowd_vector_case(config: dict[str, Any], seed: int = 11, *, fused: bool = True) -> dict[str, str]:
+    """Fingerprint of the batched crowd env (NEXT_STEP auto-resets included; ``fused`` as above)."""
+    from crowdgrid.envs import sim
     from crowdgrid.envs.vector import CrowdNavVectorEnv
 
     env = CrowdNavVectorEnv(VECTOR_ENVS, max_steps=VECTOR_MAX_STEPS, **config)
+    if not fused:
+        sim.set_plan(env.core_state, fused=False)
     rec = Recorder(*_CROWD_PARTS)
     policy_rng = np.random.default_rng(seed + 1000)
     obs, infos = env.reset(seed=seed)
@@ -304,6 +313,16 @@ def cases() -> Iterator[tuple[str, Callable[[], dict[str, str]]]]:
         if kw.get("expose_human") or kw.get("expose_obstacle"):
             continue  # the vector env drives only the robot
         yield f"grid/vector/{name}", lambda kw=kw: grid_vector_case(kw)
+
+
+def readable_path_cases() -> Iterator[tuple[str, Callable[[], dict[str, str]]]]:
+    """The crowd cases again, stepped by the call-by-call path (``StepPlan.fused=False``): the parity test of
+    the fused kernels against the readable path compares these with the stored (fused) digests."""
+    for name, kw in crowd_configs():
+        yield f"crowd/parallel/{name}", lambda kw=kw: crowd_parallel_case(kw, fused=False)
+    for name, kw in crowd_configs():
+        if not kw.get("num_human_agents"):
+            yield f"crowd/vector/{name}", lambda kw=kw: crowd_vector_case(kw, fused=False)
 
 
 def all_fingerprints() -> dict[str, dict[str, str]]:

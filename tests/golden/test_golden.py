@@ -12,10 +12,11 @@ from __future__ import annotations
 import json
 
 import pytest
-from golden_cases import GOLDEN_FILE, cases
+from golden_cases import GOLDEN_FILE, cases, readable_path_cases
 
 _STORED = json.loads(GOLDEN_FILE.read_text())
 _CASES = dict(cases())
+_READABLE = dict(readable_path_cases())
 
 
 def test_every_case_is_stored():
@@ -28,3 +29,12 @@ def test_fingerprint(case_id):
     stored = _STORED[case_id]
     changed = sorted(part for part in stored if current.get(part) != stored[part])
     assert not changed, f"{case_id}: {', '.join(changed)} changed"
+
+
+@pytest.mark.parametrize("case_id", sorted(_READABLE))
+def test_readable_path_matches_fused(case_id):
+    """Parity: the call-by-call step (no fused kernels) replays the stored episodes bit for bit."""
+    current = _READABLE[case_id]()
+    stored = _STORED[case_id]
+    changed = sorted(part for part in stored if current.get(part) != stored[part])
+    assert not changed, f"{case_id}: {', '.join(changed)} differ on the readable path"
