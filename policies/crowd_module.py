@@ -116,7 +116,7 @@ def masked_attention(
     Runs on PyTorch's fused ``scaled_dot_product_attention`` with an additive -1e9 bias on masked keys
     (exp underflows to exactly 0 in float32 whenever one key is real); the fully masked case is zeroed
     afterwards. Same result as :func:`reference_masked_attention` to float32 rounding (tested with
-    gradients in ``tests/crowd_policy``); fewer, fused kernels in forward and backward.
+    gradients in ``tests/policies``); fewer, fused kernels in forward and backward.
     """
     n, lq, d = q.shape
     lk = k.shape[1]

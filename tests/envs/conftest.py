@@ -1,4 +1,4 @@
-"""Crowd-env test fixtures.
+"""Test fixtures of the crowd env (``crowdgrid.envs``): kernel stand-ins and synthetic score streams.
 
 The behaviour kernels (``crowdgrid.agents.orca`` / ``social_force``) are the agents engineer's. If one is not
 importable yet, a *trivial stand-in* (preferred velocity clipped to v_max, no avoidance) is installed here, in
@@ -12,6 +12,7 @@ import sys
 import types
 
 import numpy as np
+import pytest
 
 
 def _trivial_orca(position, velocity, radius, pref_velocity, max_speed, neighbor_dist, max_neighbors, compute,
@@ -37,10 +38,24 @@ def _ensure(module: str, attr: str, fn) -> bool:
     except (ImportError, AttributeError):
         stub = types.ModuleType(module)
         setattr(stub, attr, fn)
-        stub.__doc__ = "test stand-in (tests/crowd/conftest.py)"
+        stub.__doc__ = "test stand-in (tests/envs/conftest.py)"
         sys.modules[module] = stub
         return False
 
 
 REAL_ORCA = _ensure("crowdgrid.agents.orca", "orca_step", _trivial_orca)
 REAL_SF = _ensure("crowdgrid.agents.social_force", "social_force_step", _trivial_sf)
+
+T_STREAM = 20_000  # length of the synthetic score streams (spec §7: T = 2·10⁴)
+
+
+@pytest.fixture
+def gaussian_residuals() -> np.ndarray:
+    """|N(0, 1)| residuals, T = 2·10⁴, fixed seed."""
+    return np.abs(np.random.default_rng(12345).normal(size=T_STREAM))
+
+
+@pytest.fixture
+def shifted_residuals(gaussian_residuals: np.ndarray) -> np.ndarray:
+    """The same residuals with the scale switching ×3 every 2,000 steps."""
+    return gaussian_residuals * np.where((np.arange(T_STREAM) // 2000) % 2 == 0, 1.0, 3.0)
