@@ -98,17 +98,6 @@ def _learner_state(ckpt: Path) -> dict:
         return pickle.load(fh)
 
 
-def _find(obj, key):
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if k == key:
-                return v
-            hit = _find(v, key)
-            if hit is not None:
-                return hit
-    return None
-
-
 def run_trials(n_kills: int, seed: int, total_iters: int) -> dict[str, float]:
     rng = random.Random(seed)
     ray_tmp = tempfile.mkdtemp(prefix="rk", dir="/tmp")  # short: Ray's socket paths are length-limited
@@ -157,8 +146,8 @@ def run_trials(n_kills: int, seed: int, total_iters: int) -> dict[str, float]:
                 lam = state["lagrange"]["lambda"]  # λ as logged for the checkpoint's iteration
                 assert float(lam) == pytest.approx(float(row["lambda"]), rel=1e-5, abs=1e-6)
                 assert 0 < state["lagrange"]["updates"] <= latest.iteration
-                optim = _find(state, "optimizer") or _find(state, "optimizers")
-                assert optim, f"the checkpoint holds no optimizer state: learner state keys {sorted(state)}"
+                optim = state.get("optimizer") or {}  # Adam of actor + critic, and of the cost critic
+                assert len(optim) >= 2, f"the checkpoint holds no optimizer state: {sorted(state)}"
                 assert float(row["timesteps"]) == pytest.approx(latest.timesteps)
         final = _iterations(out)
         assert final == list(range(1, total_iters + 1)), final
