@@ -364,6 +364,8 @@ def sample_trajectories(
 ) -> np.ndarray:
     """(count, A, K, 2) samples: per agent a component c ~ weights[a], then μ_c + L_c ε."""
     n_agents, components, horizon, _ = mean.shape
+    if n_agents == 0:
+        return np.zeros((count, 0, horizon, 2))
     eps = rng.standard_normal((n_agents, horizon, count * 2))  # one batched matmul per component
     out = None
     comp = None

@@ -210,3 +210,10 @@ def test_gp_planners_are_reproducible_and_bounded(cls):
         out.append(np.array([planner.act({}, w) for _ in range(3)]))
     assert np.array_equal(out[0], out[1])
     assert np.all(np.hypot(*out[0].T) <= 1.0 + 1e-12)
+
+
+@pytest.mark.parametrize("cls", [IGPPlanner, MultiGoalIGPPlanner, NonCooperativeGPPlanner])
+def test_gp_planners_in_an_empty_scene_head_for_the_goal(cls):
+    planner = cls()
+    v = planner.act({}, world(robot=(0.0, 0.0), goal=(5.0, 0.0)))
+    assert v[0] > 0.5

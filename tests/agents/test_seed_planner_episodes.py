@@ -10,7 +10,8 @@ import warnings
 
 import pytest
 
-from crowdgrid.agents.planners import make_planner
+from crowdgrid.agents.planners import make_planner, planner_names
+from crowdgrid.agents.protocols import RobotPlanner
 from crowdgrid.envs.evaluation import evaluate
 
 SEED_PLANNERS = ("lbsgd", "igp", "mgigp", "gp-noncoop", "dwa", "mpc")
@@ -24,6 +25,16 @@ def _run(name, episodes, **config):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # IGP's low-ESS warnings
         return evaluate("crowdgrid/CrowdNav-v0", make_planner(name), episodes, (0,), **config)
+
+
+def test_registered_as_planners_and_cli_baselines():
+    from crowdgrid.policies.cli import _check_policy_arg
+    from crowdgrid.policies.evaluate import CROWD_BASELINES, make_baseline
+
+    assert set(SEED_PLANNERS) <= set(planner_names()) & set(CROWD_BASELINES)
+    for name in SEED_PLANNERS:
+        _check_policy_arg(name, "crowdgrid/CrowdNav-v0")  # accepted by `crowdgrid evaluate`
+        assert isinstance(make_baseline(name, "crowdgrid/CrowdNav-v0"), RobotPlanner)
 
 
 @pytest.mark.parametrize("name", SEED_PLANNERS)

@@ -1,0 +1,135 @@
+"""Dense-crowd study after Trautman et al., ICRA 2013 (Figs 5–6): unsafe-run rate and time to goal against
+crowd density, for the seed baseline planners and RL policies.
+
+For each density ρ in ``--densities`` (default 0.1, 0.2, …, 1.0 people/m²) it evaluates every method in
+``crowdgrid/CrowdNavDense-v0`` (``scenario="dense"``: round(64ρ) humans wandering in [−4, 4]², robot
+(−3, 0) → (3, 0), humans see the robot) with :func:`crowdgrid.envs.evaluation.evaluate` on the same episode
+seeds for every method, and reports
+
+* the unsafe-run rate [%] (IGP's measure, spec ``crowd.md`` §5: a collision, or a step with a human closer
+  than 1 m while nobody opens the gap; Wilson 95 % interval);
+* the time to goal NT [s] over successful runs (Student-t 95 % interval; the time limit when none succeeds);
+* SR / CR / TR [%], the measured local density ρ̄ [p/m²] and the planner's decisions per second (CPU time).
+
+It writes ``dense_study.md`` / ``dense_study.csv`` (one row per method and density) and ``dense_study.png``
+(two panels, one line per method with 95 % error bars) under ``--out``. What the seed reports, to compare
+with: the reactive planner stalls above ≈ 0.55 p/m² (no run completed there), and mgIGP is ≈ 3× safer than
+the non-cooperative planner (unsafe 0.19 vs 0.63 overall; Fig. 5a).
+
+Usage::
+
+    # the full sweep: 10 densities x 100 episodes per method (needs matplotlib: crowdgrid[viz])
+    nice -n 19 python examples/dense_crowd_study.py --policy pretrained:ours-cv
+    # reduced check
+    nice -n 19 python examples/dense_crowd_study.py --densities 0.2 0.5 0.8 --episodes 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from crowdgrid.envs.evaluation import evaluate
+from crowdgrid.envs.metrics import metrics_table
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from crowd_seed_planners import PLANNERS, TimedPlanner, build  # noqa: E402
+
+ENV_ID = "crowdgrid/CrowdNavDense-v0"
+
+
+@dataclass
+class Args:
+    """Command-line arguments."""
+
+    densities: list[float] = field(default_factory=lambda: [round(0.1 * k, 1) for k in range(1, 11)])
+    """Crowd densities ρ [people/m²]."""
+    episodes: int = 100
+    """Episodes per density, test seed and method."""
+    seeds: list[int] = field(default_factory=lambda: [0])
+    """Test seeds."""
+    planners: list[str] = field(default_factory=lambda: list(PLANNERS))
+    """Registered planner names."""
+    policy: list[str] = field(default_factory=list)
+    """RL checkpoints or ``pretrained:NAME``."""
+    out: Path = Path("runs/dense_crowd_study")
+    """Output folder."""
+
+
+def run(args: Args) -> list[dict[str, object]]:
+    rows = []
+    for name in [*args.planners, *args.policy]:
+        for rho in args.densities:
+            method, policy, env_config = build(name, ENV_ID)
+            timed = TimedPlanner(policy, method)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = evaluate(ENV_ID, timed, args.episodes, tuple(args.seeds), name=method,
+                               **{**env_config, "density": rho})  # fmt: skip
+            s = res.summary
+            rows.append({
+                "method": method, "density": f"{rho:.2f}", "episodes": len(res.records),
+                "unsafe": s["unsafe"], "NT": s["NT"], "SR": s["SR"], "CR": s["CR"], "TR": s["TR"],
+                "rho_bar": s["density"], "decisions/s": f"{timed.decisions_per_second:.1f}",
+            })  # fmt: skip
+            print(f"{method:>11} rho {rho:.2f}: unsafe {s['unsafe'].mean:5.1f} %  SR {s['SR'].mean:5.1f} %  "
+                  f"NT {s['NT'].mean:5.1f} s  ({res.wall_time:.0f} s)", flush=True)  # fmt: skip
+    return rows
+
+
+def plot(rows: list[dict[str, object]], path: Path) -> None:
+    """Two panels (unsafe-run rate, time to goal) against density, one line per method with 95 % bars."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise ImportError('plotting needs matplotlib: pip install "crowdgrid[viz]"') from exc
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        x = [float(r["density"]) for r in mine]
+        for ax, key in zip(axes, ("unsafe", "NT")):
+            est = [r[key] for r in mine]
+            y = [e.mean for e in est]
+            err = [[e.mean - e.low if math.isfinite(e.low) else 0 for e in est],
+                   [e.high - e.mean if math.isfinite(e.high) else 0 for e in est]]  # fmt: skip
+            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
+    axes[0].set(
+        xlabel="crowd density ρ [people/m²]", ylabel="unsafe runs [%]", title="Safety (cf. IGP Fig. 5)"
+    )
+    axes[1].set(xlabel="crowd density ρ [people/m²]", ylabel="time to goal [s] (successful runs)",
+                title="Efficiency (cf. IGP Fig. 6)")  # fmt: skip
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    d = Args()
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--densities", type=float, nargs="+", default=d.densities)
+    p.add_argument("--episodes", type=int, default=d.episodes)
+    p.add_argument("--seeds", type=int, nargs="+", default=d.seeds)
+    p.add_argument("--planners", nargs="*", default=d.planners)
+    p.add_argument("--policy", nargs="*", default=d.policy)
+    p.add_argument("--out", type=Path, default=d.out)
+    args = Args(**vars(p.parse_args(argv)))
+    rows = run(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = metrics_table(rows)
+    print(table)
+    (args.out / "dense_study.md").write_text(table)
+    (args.out / "dense_study.csv").write_text(metrics_table(rows, fmt="csv"))
+    plot(rows, args.out / "dense_study.png")
+    print(f"wrote {args.out / 'dense_study.md'} and {args.out / 'dense_study.png'}")
+
+
+if __name__ == "__main__":
+    main()
