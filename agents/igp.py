@@ -428,14 +428,13 @@ class IGPPlanner:
         self.seed = int(seed)
         self.model = GPCrowdModel(goal_mixture=goal_mixture, **model)
         self.last_ess = math.nan
-        self.low_ess_steps = 0
+        self.low_ess_steps = 0  # steps with a LowESSWarning since construction (kept across episodes)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the histories and reseed the sampler."""
         self.model.reset()
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
-        self.low_ess_steps = 0
 
     def plan(self, world: WorldView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(samples (N, A, K, 2), normalised weights (N,), selected robot trajectory (K, 2)) for ``world``."""

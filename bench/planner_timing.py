@@ -9,6 +9,20 @@ every human enters the interaction (the worst case); ``--env-neighbourhood`` kee
 The first call, which loads or compiles the Numba kernels, is reported apart. Run with
 ``OMP_NUM_THREADS=1`` for a one-core figure.
 
+Measured on the shared 2-core machine (load average 13–15, two training jobs at higher priority; CPU time,
+so wall time was larger), ``--steps 30``::
+
+    | planner | first call [ms] | median [ms] | mean [ms] | max [ms] | decisions/s (CPU) |
+    | lbsgd | 2 | 0.4 | 0.5 | 1.7 | 1831 |
+    | igp | 24 | 18.2 | 17.9 | 23.7 | 56 |
+    | mgigp | 22 | 25.0 | 24.5 | 27.7 | 41 |
+    | gp-noncoop | 38 | 66.3 | 62.6 | 93.7 | 16 |
+    | dwa | 1 | 0.4 | 0.4 | 0.7 | 2425 |
+    | mpc | 10 | 9.4 | 9.4 | 10.1 | 106 |
+
+IGP and mgIGP meet the 50 ms budget with all 20 humans interacting; the non-cooperative planner
+(N_r·N_h·n·K ≈ 8·10⁶ pair-step terms) does not in this worst case.
+
 Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 nice -n 19 python bench/planner_timing.py
