@@ -75,18 +75,16 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     ## Observation space
     ``Dict`` of float32 ``Box``es (``obs_mode="dict"``), N_o = 20 rows, K = 5 (0 with ``predictor="none"``):
 
-    ====================  =============  ===============================================  ==========  =======
-    key                   shape          content (world frame; m, m/s)                    bounds      padding
-    ====================  =============  ===============================================  ==========  =======
-    robot_node            (1, 7)         [p_x, p_y, r_r, g_x, g_y, v_pref, θ=π/2]          (-inf, inf)  —
-    temporal_edges        (1, 2)         robot velocity [v_x, v_y]                         ±v_pref     —
-    spatial_edges         (N_o, 2(K+1))  visible humans: p_h − p_r, then p̂_{h,k} − p_r,    (-inf, inf)  15.0
-                                         k = 1..K; rows by ascending centre distance,
-                                         ties by slot
-    conformity_scores     (N_o, K)       conformal radius r_{h,k} [m], row-aligned         [0, 1]      0.0
-    visible_masks         (N_o,)         1.0 for filled rows                               [0, 1]      0.0
-    detected_human_num    (1,)           number of visible humans (0 … N_o)                [0, N_o]    —
-    ====================  =============  ===============================================  ==========  =======
+    | key | shape | content (world frame; m, m/s) | bounds | padding |
+    |---|---|---|---|---|
+    | `robot_node` | (1, 7) | [p_x, p_y, r_r, g_x, g_y, v_pref, θ=π/2] | (-inf, inf) | — |
+    | `temporal_edges` | (1, 2) | robot velocity [v_x, v_y] | ±v_pref | — |
+    | `spatial_edges` | (N_o, 2(K+1)) | visible humans: p_h − p_r, p̂_{h,k} − p_r (k ≤ K) | ℝ | 15.0 |
+    | `conformity_scores` | (N_o, K) | conformal radius r_{h,k} [m], row-aligned | [0, 1] | 0.0 |
+    | `visible_masks` | (N_o,) | 1.0 for filled rows | [0, 1] | 0.0 |
+    | `detected_human_num` | (1,) | number of visible humans (0 … N_o) | [0, N_o] | — |
+
+    Rows of ``spatial_edges`` (and the row-aligned keys) are in ascending centre distance, ties by slot.
 
     ``obs_mode="flat"``: one ``Box`` of 10 + N_o(3K + 3) = 370 values, the keys above concatenated in this
     order, row-major (not Gymnasium's alphabetical flattening; see ``crowdgrid.envs.observation``). A human

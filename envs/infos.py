@@ -4,17 +4,15 @@ Per step (and at reset, with zeros): ``cost``, ``cost_current``, ``cost_predicte
 (one of :data:`crowdgrid.envs.sim.EVENTS`) and ``min_distance`` [m] (robot–human edge distance, 0 without
 humans). On the step that ends an episode, ``episode`` holds the episode record:
 
-=============== ====================================================================================
-``outcome``     ``"success"``, ``"collision"`` or ``"timeout"``
-``success``     bool
-``collision``   bool
-``timeout``     bool
-``steps``       steps since reset
-``time``        simulated time [s] (``steps · dt``)
-``path_length`` robot path length [m]
-``return``      undiscounted return
-``cost``        undiscounted episode cost
-=============== ====================================================================================
+| key | value |
+|---|---|
+| `outcome` | `"success"`, `"collision"` or `"timeout"` |
+| `success`, `collision`, `timeout` | bool |
+| `steps` | steps since reset |
+| `time` | simulated time [s] (`steps · dt`) |
+| `path_length` | robot path length [m] |
+| `return` | undiscounted return |
+| `cost` | undiscounted episode cost |
 
 The PettingZoo env puts these values (Python scalars) in ``infos["robot_0"]``; the vector env puts (B,)
 arrays in its infos dict, with ``episode`` a dict of (B,) arrays and Gymnasium's ``_episode`` mask marking
