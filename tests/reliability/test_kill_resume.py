@@ -153,7 +153,7 @@ def run_trials(n_kills: int, seed: int, total_iters: int) -> dict[str, float]:
         assert final == list(range(1, total_iters + 1)), final
         run = json.loads((out / "run.json").read_text())
         assert 1 <= len(run["calls"]) <= n_kills + 1 and run["algo"] == "ppo-lag" and run["preset"] == "tiny"
-        assert not ray_processes(ray_tmp)
+        assert not _wait_gone(ray_tmp), "Ray processes outlived the finished run"
         return {"kills": kills, "resumes_checked": resumes_checked, "iterations": len(final)}
     finally:
         if os.environ.get("CROWDGRID_KEEP_KILL_DIR") != "1":  # keep the run for a post-mortem
