@@ -61,7 +61,8 @@ def soak(kind: str, steps: int, samples: int = 20) -> dict[str, float]:
         if vector:
             if kind == "grid-vector":
                 masks = infos["action_mask"]
-                a = np.array([rng.choice(np.flatnonzero(m)) for m in masks], dtype=np.int64)
+                legal = [np.flatnonzero(m) for m in masks]  # a finished sub-env may mask every action
+                a = np.array([rng.choice(k) if k.size else 4 for k in legal], dtype=np.int64)
             else:
                 a = rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32)
             obs, _, _, _, infos = env.step(a)
