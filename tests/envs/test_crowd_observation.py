@@ -120,8 +120,8 @@ def _docstring_table():
     section = doc.split("## Observation space")[1].split("## Action space")[0]
     rows = {}
     for line in section.splitlines():
-        m = re.match(r"\s*(robot_node|temporal_edges|spatial_edges|conformity_scores|visible_masks|"
-                     r"detected_human_num)\s+(\(.+?\))\s{2,}", line)  # fmt: skip
+        m = re.match(r"\s*\| `(robot_node|temporal_edges|spatial_edges|conformity_scores|visible_masks|"
+                     r"detected_human_num)` \| (\(.+?\)) \|", line)  # fmt: skip
         if m:
             rows[m.group(1)] = m.group(2)
     return section, rows

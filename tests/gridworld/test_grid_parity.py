@@ -48,9 +48,9 @@ def test_vector_env_matches_pettingzoo_env_step_for_step(config):
             assert vinfo["cost"][i] == inf["robot_0"]["cost"]
             if te["robot_0"] or tr["robot_0"]:
                 ep = inf["robot_0"]["episode"]
-                for key in ("success", "steps", "collisions", "masked_moves", "return"):
-                    assert vinfo["_" + key][i]
-                    assert vinfo[key][i] == ep[key]
+                assert vinfo["_episode"][i]
+                for key in ("success", "steps", "collisions", "masked_moves", "illegal", "return"):
+                    assert vinfo["episode"][key][i] == ep[key]
                 pending_reset[i] = True
                 episodes += 1
     assert episodes >= B  # several autoresets were exercised
