@@ -166,7 +166,7 @@ def test_crowd_actor_init_gives_the_seed_initial_action_scale():
     w = seed.actor[-1].weight.detach()
     np.testing.assert_allclose((w @ w.T).numpy(), np.eye(2), atol=1e-5)  # orthogonal rows, gain 1
     assert float(small.actor[-1].weight.detach().abs().max()) < 0.01
-    assert float(seed.actor[-1].bias.abs().max()) == 0.0
+    assert float(seed.actor[-1].bias.detach().abs().max()) == 0.0
     torch.manual_seed(0)
     ortho = CrowdAttentionGRUModule(**spaces, model_config={**base, "head_init": "orthogonal"})
     h = ortho.critic[0].weight.detach()
