@@ -22,7 +22,7 @@ Usage::
 
 ``--num-learners 2`` runs the learning side data-parallel in two learner processes of one CPU each (torch DDP
 over gloo, each on half of every 240-step minibatch); on this 2-core machine it was slower than the single
-learner in the driver (session 5: B = 64 learning 886 vs 1,402 steps/s, back to back).
+learner in the driver (measured at B = 64: learning 886 vs 1,402 steps/s, back to back).
 
 Keep ``--threads 1`` (the presets' ``torch_threads``) on a shared machine: with 2 intra-op threads and another
 process on one of the 2 cores, the B = 64 iteration ran 20x slower (OpenMP threads spin at every parallel

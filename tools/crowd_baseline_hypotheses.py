@@ -103,7 +103,7 @@ class _ZeroOwnVelocity:
 VARIANTS = {
     v.name: v
     for v in [
-        Variant("orca", lambda: ORCARobot(perception="visible"), "ORCA robot, visible humans (session 1)"),
+        Variant("orca", lambda: ORCARobot(perception="visible"), "ORCA robot, visible humans (the default)"),
         Variant("orca-m20", lambda: ORCARobot(max_neighbors=None), "ORCA robot, M = all humans"),
         Variant("orca-memory", lambda: ORCARobot(perception="memory"), "ORCA robot on last_human_states"),
         Variant(
@@ -138,7 +138,9 @@ VARIANTS = {
             "ORCA robot, humans see the robot",
             {"robot_visible": True},
         ),
-        Variant("sf", lambda: SocialForceRobot(perception="visible"), "SF robot, visible humans (session 1)"),
+        Variant(
+            "sf", lambda: SocialForceRobot(perception="visible"), "SF robot, visible humans (the default)"
+        ),
         Variant("sf-memory", lambda: SocialForceRobot(perception="memory"), "SF robot on last_human_states"),
         Variant("sf-all", lambda: SocialForceRobot(perception="all"), "SF robot sees all humans"),
         Variant("sf-faithful", lambda: SocialForceRobot(), "SF robot, env faithful=True", {"faithful": True}),
