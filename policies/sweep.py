@@ -25,8 +25,16 @@ __all__ = ["apply_overrides", "parse_grid", "sweep"]
 
 
 def parse_value(text: str) -> Any:
-    """``"0.3"`` → 0.3, ``"8"`` → 8, ``"true"`` → True, ``"none"`` → None, else the string."""
+    """``"0.3"`` → 0.3, ``"8"`` → 8, ``"true"`` → True, ``"none"`` → None, ``"[64,64]"`` → [64, 64] (JSON),
+    else the string."""
     low = text.strip().lower()
+    if low.startswith("["):
+        import json
+
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            pass
     if low in ("true", "false"):
         return low == "true"
     if low in ("none", "null"):

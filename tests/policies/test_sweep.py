@@ -67,3 +67,12 @@ def test_sweep_runs_two_trials_with_the_swept_values(ray_session, tmp_path):
     assert seen == {0.0, 0.5}
     table = sweep_table(rows)
     assert "p_h=0.5" in table and "return_mean" in table
+
+
+def test_parse_value_reads_json_lists_and_scalars():
+    from crowdgrid.policies.sweep import parse_value
+
+    assert parse_value("[256, 256]") == [256, 256]
+    assert parse_value("[0.5,1]") == [0.5, 1]
+    assert parse_value("[not json") == "[not json"
+    assert parse_value("8") == 8 and parse_value("0.3") == 0.3 and parse_value("true") is True
