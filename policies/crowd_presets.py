@@ -31,8 +31,11 @@ change only what two CPU cores limit:
 
 * B = 64 sub-envs × 30-step fragments = 1,920 env steps per iteration (``max_seq_len`` 31 = fragment +
   RLlib's bootstrap row, so each fragment is one training sequence);
-* 4 epochs × 8 minibatches of 240 steps: 32 SGD steps per 1,920 env steps against the seed's 80, hence
-  lr 2.5e-4 and clip 0.1 (the seed's value clip follows: ``value_clip=0.1``);
+* the seed's SGD steps per sample: 5 epochs × 16 minibatches of 120 steps (whole 30-step sequences, 4
+  per minibatch), i.e. 80 SGD steps per 1,920 env steps as the seed's 160 per 3,840; lr 2.5e-4 and clip
+  0.1 (the seed's value clip follows: ``value_clip=0.1``). With 4 × 8 minibatches of 240 (32 SGD steps)
+  the return curve fell behind the seed's after ≈ 0.3 M steps (−6.1 against its 1.5 at 0.5 M); with 80 it
+  tracks it (2.2 at 0.5 M, seed 0), at ≈ 1.7× the learner time per iteration;
 * a smaller module (:data:`SMALL_MODULE`: 54,404 parameters with radii, 9,409 of them the cost critic);
 * the seed's actor init (``actor_init="seed"``) and clipped value loss
   (:mod:`crowdgrid.policies.ppo_loss`). Without them the policy gradient reaches the shared trunk ≈ 100×
@@ -152,8 +155,8 @@ def crowd_preset(variant: str, predictor: str = "cv") -> Preset:
         num_env_runners=0,
         num_envs_per_env_runner=NUM_ENVS,
         train_batch_size=NUM_ENVS * FRAGMENT,
-        minibatch_size=NUM_ENVS * FRAGMENT // 8,
-        num_epochs=4,
+        minibatch_size=NUM_ENVS * FRAGMENT // 16,
+        num_epochs=5,
         lr=2.5e-4,
         gamma=0.99,
         lambda_=0.95,
