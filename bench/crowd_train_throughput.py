@@ -19,6 +19,7 @@ Usage::
 
     python bench/crowd_train_throughput.py --preset ours --num-envs 8 64 --iters 5 [--peer-sync] [--threads 1]
     python bench/crowd_train_throughput.py --num-envs 64 --num-learners 0 2   # driver vs 2 DDP learners
+    python bench/crowd_train_throughput.py --num-envs 64 --sgd 4x8 5x16 --rounds 2   # SGD steps per sample
 
 ``--num-learners 2`` runs the learning side data-parallel in two learner processes of one CPU each (torch DDP
 over gloo, each on half of every 240-step minibatch); on this 2-core machine it was slower than the single
@@ -48,6 +49,7 @@ def measure(
     vectorize: str,
     epochs: int | None,
     num_learners: int = 0,
+    minibatches: int | None = None,
 ) -> dict:
     from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
 
@@ -61,7 +63,7 @@ def measure(
     preset = base.replace(
         num_envs_per_env_runner=num_envs,
         train_batch_size=batch,
-        minibatch_size=min(base.minibatch_size, batch),
+        minibatch_size=batch // minibatches if minibatches else min(base.minibatch_size, batch),
         num_epochs=epochs or base.num_epochs,
     )
     config = build_config("crowdgrid/CrowdNav-v0", algo, preset, seed=0)
@@ -124,6 +126,12 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=5)
     parser.add_argument("--epochs", type=int, default=None, help="override the preset's num_epochs")
     parser.add_argument(
+        "--sgd", nargs="+", default=None, metavar="EPOCHSxMINIBATCHES",
+        help="SGD settings to time side by side, e.g. 4x8 5x16 (epochs x minibatches per iteration); "
+        "prints the learner's ms per SGD step and µs per sample for each",
+    )  # fmt: skip
+    parser.add_argument("--rounds", type=int, default=1, help="repeat the settings, interleaved")
+    parser.add_argument(
         "--threads", type=int, default=1, help="torch intra-op threads (presets: torch_threads=1)"
     )
     parser.add_argument(
@@ -160,6 +168,9 @@ def main() -> None:
     ]
     if args.peer_sync:
         rows.append(("gymnasium SyncVectorEnv B=8 (peer)", "sync", 8, 0))
+    if args.sgd:
+        _time_sgd_settings(args, algo)
+        return
     for label, mode, b, n in rows:
         r = measure(args.preset, algo, b, args.iters, mode, args.epochs, n)
         print(
@@ -168,6 +179,31 @@ def main() -> None:
             flush=True,
         )
     print(f"seed (GenSafeNav, published): ~{SEED_STEPS_PER_S:.0f} env steps/s total on 128 processes + GPU")
+
+
+def _time_sgd_settings(args: argparse.Namespace, algo: str) -> None:
+    """The SGD-steps-per-sample trade-off: each ``EPOCHSxMINIBATCHES`` setting's learner on the same B."""
+    settings = []
+    for text in args.sgd:
+        epochs, _, minibatches = text.lower().partition("x")
+        if not (epochs.isdigit() and minibatches.isdigit()) or int(epochs) < 1 or int(minibatches) < 1:
+            raise SystemExit(f"--sgd: expected EPOCHSxMINIBATCHES with both >= 1, got {text!r}")
+        settings.append((int(epochs), int(minibatches)))
+    print(
+        f"{'B':>4s} {'SGD':>6s} {'SGD steps':>9s} {'minibatch':>9s} {'learn st/s':>11s} "
+        f"{'train() st/s':>13s} {'ms/SGD step':>12s} {'µs/sample':>10s}"
+    )
+    for _ in range(args.rounds):
+        for b in args.num_envs:
+            for epochs, minibatches in settings:
+                r = measure(args.preset, algo, b, args.iters, "vector_entry_point", epochs, 0, minibatches)
+                steps = epochs * minibatches
+                learn_s = r["batch"] / r["learn"]
+                print(
+                    f"{b:4d} {epochs}x{minibatches:<4d} {steps:9d} {r['minibatch']:9d} {r['learn']:11,.0f} "
+                    f"{r['train']:13,.0f} {1e3 * learn_s / steps:12.1f} {1e6 * learn_s / r['batch']:10,.0f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
