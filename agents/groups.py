@@ -1,6 +1,6 @@
 """Cohesive pedestrian groups: partition of the humans and line-abreast formation velocities.
 
-Our definition (``shared/spec/crowd.md`` §6.3; the seed paper's "Groups" OOD code is not public):
+Our definition (the seed paper's "Groups" OOD shift names the scenario but its code is not public):
 
 * **Partition.** All N humans form groups of sizes drawn from U{2, 3, 4}. A leftover single human joins a
   group smaller than 4; if there is none, a 4 splits into 3 + 2. Members of a group occupy contiguous slots.

@@ -218,7 +218,7 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
         for _ in range(n):
             fn()
         rows.append((name, (time.process_time() - c0) / n / batch * 1e6))
-    # per call (not per env-step): the per-env pieces that used to cost Python + Generator boxing
+    # per call (not per env-step): the per-env pieces that run in Numba on an in-place PCG64 view
     from crowdgrid.envs import scenarios
 
     ten = np.zeros(batch, bool)

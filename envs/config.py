@@ -2,7 +2,7 @@
 
 One frozen dataclass, :class:`CrowdConfig`, describes a run. Its defaults are the CrowdNav++ setting
 (Liu et al., ICRA 2023) used by the seed paper (Yao et al., *Towards Generalizable Safety in Crowd Navigation
-via Conformal Uncertainty Handling*, CoRL 2025; code GenSafeNav); see ``shared/spec/crowd.md`` §1, §7, §9.
+via Conformal Uncertainty Handling*, CoRL 2025; code GenSafeNav).
 Presets for the OOD shifts and the extra scenarios come from :meth:`CrowdConfig.preset`.
 """
 

@@ -61,12 +61,12 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     """Crowd navigation: one holonomic robot among simulated humans (``crowdgrid/CrowdNav-v0`` and presets).
 
     ## Description
-    The CrowdNav++ / GenSafeNav setting (Liu et al., ICRA 2023; Yao et al., CoRL 2025; spec
-    ``shared/spec/crowd.md``): a robot of radius 0.3 m must reach its goal (start and goal in a 12 m × 12 m
-    arena, ≥ 8 m apart) among 20 ORCA humans doing circle crossing (radius 6√2 m), with random goal changes
-    every 5 s and respawns at arrival. Humans ignore the robot (``robot_visible=False``). dt = 0.25 s,
-    200 steps (50 s). Presets (``scenario=``): ``"default"``; ``"rushing"`` (4 of 20 humans at 2 m/s,
-    uncapped, not yielding; our definition); ``"social_force"`` (CrowdNav social force A = 2, B = 1, KI = 1);
+    The CrowdNav++ / GenSafeNav setting (Liu et al., ICRA 2023; Yao et al., CoRL 2025): a robot of
+    radius 0.3 m must reach its goal (start and goal in a 12 m × 12 m arena, ≥ 8 m apart) among 20 ORCA
+    humans doing circle crossing (radius 6√2 m), with random goal changes every 5 s and respawns at arrival.
+    Humans ignore the robot (``robot_visible=False``). dt = 0.25 s, 200 steps (50 s). Presets
+    (``scenario=``): ``"default"``; ``"rushing"`` (4 of 20 humans at 2 m/s, uncapped, not yielding; our
+    definition); ``"social_force"`` (CrowdNav social force A = 2, B = 1, KI = 1);
     ``"groups"`` (line-abreast groups of 2–4 with a shared goal; our definition); ``"square"`` (square
     crossing, W = 10 m); ``"dense"`` (round(64ρ) humans wandering in [−4, 4]², robot (−3, 0) → (3, 0),
     humans see the robot; ``density=ρ`` ≤ 1 p/m²). Optional static polygonal obstacles

@@ -1,4 +1,4 @@
-"""Robot observation of the crowd env (``shared/spec/crowd.md`` §3): CrowdNav++ keys, flat layout, spaces.
+"""Robot observation of the crowd env: CrowdNav++ keys, flat layout, spaces.
 
 Dict observation (float32 ``Box`` leaves; N_o = ``max_observed_humans`` = 20, K = ``predict_steps`` = 5, or 0
 with ``predictor="none"``):

@@ -1,4 +1,4 @@
-"""Spawn, goal-change and respawn samplers of the crowd scenarios (``shared/spec/crowd.md`` §1, §6.3, §6.4).
+"""Spawn, goal-change and respawn samplers of the crowd scenarios (circle crossing, square crossing, groups).
 
 Every function works on one env ``b`` of a :class:`~crowdgrid.envs.state.CrowdState` and draws from that
 env's own ``np.random.Generator``, so a batch of B envs reproduces B single envs seeded alike.

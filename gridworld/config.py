@@ -1,4 +1,4 @@
-"""Configuration of the construction-site grid world (spec ``shared/spec/gridworld.md``).
+"""Configuration of the construction-site grid world (the CONCERT collaborative-transport grid world).
 
 One frozen dataclass describes a run; it is validated in ``__post_init__`` and round-trips through
 :func:`dataclasses.asdict`. Bad values raise ``ValueError`` naming the field.

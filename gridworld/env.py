@@ -5,8 +5,8 @@
 ## Description
 A robot and a human worker must both connect to an object (the load) on a construction site, while a
 moving obstacle (worker or machine) patrols waypoints. Grid world of the CONCERT collaborative-transport
-seed ("Applying grid world based reinforcement learning to real world collaborative transport"); spec
-``shared/spec/gridworld.md``. Default 10 x 10 cells including a wall border (interior 8 x 8, one cell =
+seed ("Applying grid world based reinforcement learning to real world collaborative transport").
+Default 10 x 10 cells including a wall border (interior 8 x 8, one cell =
 0.5 m). Positions are ``(x, y)`` = (column, row), origin upper left. Every choice the paper leaves open is
 marked (ours).
 

@@ -1,6 +1,6 @@
 """RLlib wrappers for our PettingZoo envs, fixing the two bugs of ``ray.rllib.env.wrappers.pettingzoo_env``.
 
-See ``shared/spec/rllib.md`` §2: both upstream wrappers call ``env.render(self.render_mode)``, which raises
+Both upstream wrappers call ``env.render(self.render_mode)``, which raises
 ``TypeError`` since PettingZoo 1.22 (upstream PRs #34696 and #39431 were never merged), and
 ``PettingZooEnv.reset()`` drops the reset infos (returns ``{}``), which would lose ``infos[agent]["cost"]``
 and ``action_mask`` at reset. Use only these subclasses.

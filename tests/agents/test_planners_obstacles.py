@@ -32,7 +32,7 @@ def _events(planner_name: str, episodes: int) -> dict[str, int]:
 
 def test_orca_robot_never_hits_a_static_obstacle():
     # Without obstacle lines the robot drives straight into the pillars (a collision in most of these
-    # episodes, session-2 measurement); with them it may stall behind one (ORCA's local minimum) but must
+    # episodes, measured); with them it may stall behind one (ORCA's local minimum) but must
     # never touch it. 12 seeded episodes, no humans: the only possible collisions are with obstacles.
     events = _events("orca", 12)
     assert events.get("collision", 0) == 0, events
@@ -41,7 +41,7 @@ def test_orca_robot_never_hits_a_static_obstacle():
 
 def test_sf_robot_is_repelled_by_static_obstacles():
     # The SF robot feels each polygon (social_force.obstacle_acceleration). Without it the robot walked into
-    # the pillars in 19 of 30 seeded episodes (session-4 measurement); with it, 30 episodes gave 21 successes,
+    # the pillars in 19 of 30 seeded episodes (measured); with it, 30 episodes gave 21 successes,
     # 9 time-outs (stuck in front of a pillar: SF has no planning) and no collision. 12 episodes here.
     events = _events("sf", 12)
     assert events.get("collision", 0) == 0, events

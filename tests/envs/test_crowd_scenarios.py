@@ -198,7 +198,7 @@ def test_numba_circle_reset_matches_the_python_reference():
 
 def test_groups_reset_redraws_a_partition_that_does_not_fit():
     # Rarely (2 of 20,000 consecutive resets of one generator) a partition of the 20 humans leaves no room
-    # on the circle for its last group; that used to raise ValueError mid-training. The reset now redraws the
+    # on the circle for its last group; rather than raise ValueError mid-training, the reset redraws the
     # partition and the humans. Seed 4's generator hits such a reset at index 2949 (found by search).
     from gymnasium.utils import seeding
 
