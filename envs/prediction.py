@@ -30,6 +30,7 @@ __all__ = [
     "ConstantVelocity",
     "GroundTruth",
     "Predictor",
+    "check_dt_horizon",
     "make_predictor",
 ]
 
@@ -61,6 +62,14 @@ def _check_history(hist: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.n
     return hist, mask
 
 
+def check_dt_horizon(dt: float, horizon: int) -> None:
+    """``ValueError`` unless the time step ``dt`` > 0 [s] and the horizon ``horizon`` >= 1 [steps]."""
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0 [s], got {dt}")
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+
+
 class ConstantVelocity:
     """Constant-velocity extrapolation from the last observed step (CrowdNav++/GenSafeNav's CV baseline).
 
@@ -68,10 +77,7 @@ class ConstantVelocity:
     """
 
     def __init__(self, dt: float = 0.25, horizon: int = 5) -> None:
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0 [s], got {dt}")
-        if horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        check_dt_horizon(dt, horizon)
         self.dt = float(dt)
         self.horizon = int(horizon)
         self._steps = np.arange(1, self.horizon + 1, dtype=np.float64)

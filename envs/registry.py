@@ -51,30 +51,35 @@ class EnvSpec:
     """``"gridworld"`` or ``"crowd"``: which RLlib module/metrics apply."""
 
 
-def _grid(id_: str, **kwargs: Any) -> EnvSpec:
+def _spec(family: str, package: str, module: str, gym: str, vector: str, id_: str, kwargs: dict) -> EnvSpec:
+    """The spec of ``id_``: its package's ``<module>:parallel_env`` / ``:env`` and ``single_agent:<gym>`` /
+    ``vector:<vector>`` classes."""
     return EnvSpec(
         id=id_,
-        parallel=f"{_GRID}.construction_site_v0:parallel_env",
-        aec=f"{_GRID}.construction_site_v0:env",
-        gym=f"{_GRID}.single_agent:ConstructionSiteEnv",
-        vector=f"{_GRID}.vector:ConstructionSiteVectorEnv",
+        parallel=f"{package}.{module}:parallel_env",
+        aec=f"{package}.{module}:env",
+        gym=f"{package}.single_agent:{gym}",
+        vector=f"{package}.vector:{vector}",
         kwargs=kwargs,
         max_episode_steps=None,
-        family="gridworld",
+        family=family,
+    )
+
+
+def _grid(id_: str, **kwargs: Any) -> EnvSpec:
+    return _spec(
+        "gridworld",
+        _GRID,
+        "construction_site_v0",
+        "ConstructionSiteEnv",
+        "ConstructionSiteVectorEnv",
+        id_,
+        kwargs,
     )
 
 
 def _crowd(id_: str, **kwargs: Any) -> EnvSpec:
-    return EnvSpec(
-        id=id_,
-        parallel=f"{_CROWD}.crowd_nav_v0:parallel_env",
-        aec=f"{_CROWD}.crowd_nav_v0:env",
-        gym=f"{_CROWD}.single_agent:CrowdNavEnv",
-        vector=f"{_CROWD}.vector:CrowdNavVectorEnv",
-        kwargs=kwargs,
-        max_episode_steps=None,
-        family="crowd",
-    )
+    return _spec("crowd", _CROWD, "crowd_nav_v0", "CrowdNavEnv", "CrowdNavVectorEnv", id_, kwargs)
 
 
 ENV_SPECS: dict[str, EnvSpec] = {

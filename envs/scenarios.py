@@ -377,41 +377,38 @@ def _circle_point(cfg: CrowdConfig, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+def _square_point(
+    state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray, points: np.ndarray, side
+) -> bool:
+    """Draw ``points[b, h]`` (a start or a goal) uniformly on one half of the square: x on the side
+    ``side`` (±1.0; ``None``: a fair coin each try), clear of the placed humans' ``points`` and the obstacles.
+    False if no try fitted (the last draw is kept)."""
     cfg = state.config
     half = 0.5 * cfg.square_width
     others = _others(state, b, np.array([h]), placed)
     md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
     ok = False
     for _ in range(_MAX_TRIES):
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        start = np.array([side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(start, state.position[b, others], md) and _free(
-            state, start, state.radius[b, h] + cfg.spawn_clearance
+        s = side if side is not None else (1.0 if rng.random() < 0.5 else -1.0)
+        point = np.array([s * rng.uniform(0.0, half), rng.uniform(-half, half)])
+        if _clear(point, points[b, others], md) and _free(
+            state, point, state.radius[b, h] + cfg.spawn_clearance
         ):
             ok = True
             break
-    state.position[b, h] = start
+    points[b, h] = point
     return ok
+
+
+def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """Start on a random side."""
+    return _square_point(state, b, h, rng, placed, state.position, None)
 
 
 def _square_goal(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
     """Goal on the side opposite the human's current x (its start side)."""
-    cfg = state.config
-    half = 0.5 * cfg.square_width
-    side = 1.0 if state.position[b, h, 0] >= 0.0 else -1.0
-    others = _others(state, b, np.array([h]), placed)
-    md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
-    ok = False
-    for _ in range(_MAX_TRIES):
-        goal = np.array([-side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(goal, state.goal[b, others], md) and _free(
-            state, goal, state.radius[b, h] + cfg.spawn_clearance
-        ):
-            ok = True
-            break
-    state.goal[b, h] = goal
-    return ok
+    side = -1.0 if state.position[b, h, 0] >= 0.0 else 1.0
+    return _square_point(state, b, h, rng, placed, state.goal, side)
 
 
 def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:

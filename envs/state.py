@@ -18,6 +18,15 @@ from crowdgrid.envs.config import CrowdConfig
 __all__ = ["CrowdState", "allocate_state", "obstacle_polygons", "world_view"]
 
 
+_HUMANS = np.s_[:, :-1]
+_ROBOT = np.s_[:, -1]
+
+
+def _view(field: str, index: tuple, doc: str) -> property:
+    """A read-only property: the view ``getattr(state, field)[index]`` (the human or the robot slots)."""
+    return property(lambda self: getattr(self, field)[index], doc=doc)
+
+
 @dataclass(slots=True, eq=False)
 class CrowdState:
     """World state of B crowd envs (float64, SI units). Shapes use B envs, N humans, A = N + 1 agents."""
@@ -64,55 +73,16 @@ class CrowdState:
         """N."""
         return self.position.shape[1] - 1
 
-    @property
-    def human_position(self) -> np.ndarray:
-        """(B, N, 2) [m] view."""
-        return self.position[:, :-1]
-
-    @property
-    def human_velocity(self) -> np.ndarray:
-        """(B, N, 2) [m/s] view."""
-        return self.velocity[:, :-1]
-
-    @property
-    def human_goal(self) -> np.ndarray:
-        """(B, N, 2) [m] view."""
-        return self.goal[:, :-1]
-
-    @property
-    def human_radius(self) -> np.ndarray:
-        """(B, N) [m] view."""
-        return self.radius[:, :-1]
-
-    @property
-    def human_v_pref(self) -> np.ndarray:
-        """(B, N) [m/s] view."""
-        return self.v_pref[:, :-1]
-
-    @property
-    def robot_position(self) -> np.ndarray:
-        """(B, 2) [m] view."""
-        return self.position[:, -1]
-
-    @property
-    def robot_velocity(self) -> np.ndarray:
-        """(B, 2) [m/s] view."""
-        return self.velocity[:, -1]
-
-    @property
-    def robot_goal(self) -> np.ndarray:
-        """(B, 2) [m] view."""
-        return self.goal[:, -1]
-
-    @property
-    def robot_radius(self) -> np.ndarray:
-        """(B,) [m] view."""
-        return self.radius[:, -1]
-
-    @property
-    def robot_v_pref(self) -> np.ndarray:
-        """(B,) [m/s] view."""
-        return self.v_pref[:, -1]
+    human_position = _view("position", _HUMANS, "(B, N, 2) [m] view.")
+    human_velocity = _view("velocity", _HUMANS, "(B, N, 2) [m/s] view.")
+    human_goal = _view("goal", _HUMANS, "(B, N, 2) [m] view.")
+    human_radius = _view("radius", _HUMANS, "(B, N) [m] view.")
+    human_v_pref = _view("v_pref", _HUMANS, "(B, N) [m/s] view.")
+    robot_position = _view("position", _ROBOT, "(B, 2) [m] view.")
+    robot_velocity = _view("velocity", _ROBOT, "(B, 2) [m/s] view.")
+    robot_goal = _view("goal", _ROBOT, "(B, 2) [m] view.")
+    robot_radius = _view("radius", _ROBOT, "(B,) [m] view.")
+    robot_v_pref = _view("v_pref", _ROBOT, "(B,) [m/s] view.")
 
     @property
     def time(self) -> np.ndarray:

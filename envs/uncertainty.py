@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from crowdgrid.envs.prediction import HISTORY_LENGTH, PREDICTOR_NAMES, make_predictor
+from crowdgrid.envs.prediction import HISTORY_LENGTH, PREDICTOR_NAMES, check_dt_horizon, make_predictor
 
 __all__ = ["UNCERTAINTY_NAMES", "UncertaintyPipeline", "UncertaintyState", "observe_cv_fused"]
 
@@ -232,6 +232,11 @@ def _clear_rows(sel, index, use_index, init_radius, history_mask, past_valid, pr
                 expert_index[b, h, k] = index[b, h, k] if use_index else 0
 
 
+def _state_view(name: str, doc: str) -> property:
+    """A read-only property: the pipeline state's array ``name``."""
+    return property(lambda self: getattr(self.state, name), doc=doc)
+
+
 class UncertaintyPipeline:
     """Predictor + per-(env, human, step) conformal radii for B envs with N human slots (crowd.md §3).
 
@@ -274,10 +279,7 @@ class UncertaintyPipeline:
             raise ValueError(f"mode must be 'sample' or 'mean', got {mode!r}")
         if not 0.0 < alpha < 1.0:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0 [s], got {dt}")
-        if horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        check_dt_horizon(dt, horizon)
         self.num_envs = int(num_envs)
         self.num_humans = int(num_humans)
         self.predictor_name = predictor
@@ -318,32 +320,17 @@ class UncertaintyPipeline:
         )
 
     # -- contract attributes -------------------------------------------------------------------------
-    @property
-    def predictions(self) -> np.ndarray:
-        """(B, N, K, 2) [m] current predictions, world frame."""
-        return self.state.predictions
-
-    @property
-    def prediction_valid(self) -> np.ndarray:
-        """(B, N) bool: the human is visible now and has a prediction."""
-        return self.state.prediction_valid
-
-    @property
-    def radius(self) -> np.ndarray:
-        """(B, N, K) [m] conformal radii in [0, 1] (0 where the prediction is invalid or uncertainty none)."""
-        return self.state.radius
-
-    @property
-    def scores(self) -> np.ndarray:
-        return self.state.scores
-
-    @property
-    def score_valid(self) -> np.ndarray:
-        return self.state.score_valid
-
-    @property
-    def covered(self) -> np.ndarray:
-        return self.state.covered
+    predictions = _state_view("predictions", "(B, N, K, 2) [m] current predictions, world frame.")
+    prediction_valid = _state_view(
+        "prediction_valid", "(B, N) bool: the human is visible this step and has a prediction."
+    )
+    radius = _state_view(
+        "radius",
+        "(B, N, K) [m] conformal radii in [0, 1] (0 where the prediction is invalid or uncertainty none).",
+    )
+    scores = _state_view("scores", "(B, N, K) [m] last realised errors ε_{h,k}(t).")
+    score_valid = _state_view("score_valid", "(B, N, K) bool: ``scores`` holds a realised error.")
+    covered = _state_view("covered", "(B, N, K) bool: ε ≤ the radius published k steps ago.")
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def _clear(self, sel: np.ndarray, index: np.ndarray) -> None:

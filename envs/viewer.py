@@ -94,27 +94,27 @@ class _Canvas:
         rr, cc = np.ogrid[r0:r1, c0:c1]
         return slice(r0, r1), slice(c0, c1), (rr + 0.5 - r) ** 2, (cc + 0.5 - c) ** 2
 
-    def disc(self, xy: np.ndarray, radius_m: float, color: tuple[int, int, int], alpha: float = 1.0) -> None:
+    def _paint_radial(
+        self, xy: np.ndarray, reach_px: float, inside, color: tuple[int, int, int], alpha: float
+    ) -> None:
+        """Paint the pixels within ``reach_px`` of ``xy`` where ``inside(squared distance [px²])`` holds."""
         r, c = self.to_px(xy)
+        box = self._box(r, c, reach_px)
+        if box is not None:
+            rs, cs, dr, dc = box
+            self._paint(rs, cs, inside(dr + dc), color, alpha)
+
+    def disc(self, xy: np.ndarray, radius_m: float, color: tuple[int, int, int], alpha: float = 1.0) -> None:
         rad = max(radius_m * self.scale, 0.75)
-        box = self._box(r, c, rad)
-        if box is None:
-            return
-        rs, cs, dr, dc = box
-        inside = (dr + dc) <= rad * rad
-        self._paint(rs, cs, inside, color, alpha)
+        self._paint_radial(xy, rad, lambda d2: d2 <= rad * rad, color, alpha)
 
     def ring(
         self, xy: np.ndarray, radius_m: float, color: tuple[int, int, int], width_px: float = 1.5
     ) -> None:
-        r, c = self.to_px(xy)
         rad = radius_m * self.scale
-        box = self._box(r, c, rad + width_px)
-        if box is None:
-            return
-        rs, cs, dr, dc = box
-        d = np.sqrt(dr + dc)
-        self._paint(rs, cs, np.abs(d - rad) <= width_px / 2.0, color, 1.0)
+        self._paint_radial(
+            xy, rad + width_px, lambda d2: np.abs(np.sqrt(d2) - rad) <= width_px / 2.0, color, 1.0
+        )
 
     def cross(
         self, xy: np.ndarray, half_m: float, color: tuple[int, int, int], width_px: float = 2.0

@@ -292,17 +292,11 @@ register_preset(
     )
 )
 register_preset(
-    Preset(
+    PRESETS["grid"].replace(
         name="grid-v2",
         description="'grid', entropy bonus annealed to 0 and decaying lr: near-greedy late training",
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
-        num_envs_per_env_runner=32,
-        train_batch_size=4096,
-        minibatch_size=512,
-        num_epochs=4,
         lr=[[0, 5e-4], [1_000_000, 5e-5]],
         entropy_coeff=[[0, 0.01], [600_000, 0.0]],
-        checkpoint_every=25,
     )
 )
 register_preset(
@@ -321,15 +315,9 @@ register_preset(
     )
 )
 register_preset(
-    Preset(
+    PRESETS["grid"].replace(
         name="grid-lag",
         description="PPO-Lagrangian on the obstacle site: cost = collisions, SGD λ (network/PPO as 'grid')",
-        model_config={"encoder": "mlp", "hidden": (256, 256), "activation": "tanh"},
-        num_envs_per_env_runner=32,
-        train_batch_size=4096,
-        minibatch_size=512,
-        lr=5e-4,
-        checkpoint_every=25,
         lagrange={
             "cost_limit": 0.05,
             "lambda_init": 0.0,
