@@ -27,7 +27,32 @@ from crowdgrid.agents.orca import orca_params, prepare_obstacles
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays
 
-__all__ = ["StepPlan", "build_plan"]
+__all__ = ["STEP_CONSTS", "StepPlan", "build_plan"]
+
+STEP_CONSTS = np.dtype(
+    [
+        ("cap", np.float64),  # preferred-speed cap [m/s] (<= 0: none)
+        ("rushing_speed", np.float64),  # [m/s]
+        ("dt", np.float64),  # [s]
+        ("max_steps", np.int64),
+        ("danger_distance", np.float64),  # [m]
+        ("potential_factor", np.float64),
+        ("collision_penalty", np.float64),
+        ("success_reward", np.float64),
+        ("crowdnavpp", np.bool_),  # reward == "crowdnavpp"
+        ("discomfort", np.float64),
+        ("period", np.int64),  # goal-change period [steps]
+        ("groups", np.bool_),
+        ("sensor_range", np.float64),  # [m]
+        ("cost_steps", np.int64),  # predicted steps in the cost
+        ("cost_comfort", np.float64),  # [m]
+        ("cost_scale", np.float64),  # cost factor · dt
+        ("n_obs", np.int64),  # N_o, humans in the observation
+        ("pad", np.float64),  # observation padding value
+    ]
+)
+"""Record of the step's scalar constants, the ``consts`` argument of the :mod:`crowdgrid.envs.step_kernels`
+kernels (one array argument instead of eighteen scalars: Numba unboxes an array as cheaply as a scalar)."""
 
 
 @dataclass(slots=True, frozen=True)
@@ -65,6 +90,12 @@ class StepPlan:
     n_obs: int  # N_o, humans in the observation
     pad: float  # observation padding value
     no_obs: np.ndarray  # (0, flat_size) float32: "no observation requested" for the fused tail kernel
+    consts: np.ndarray  # (1,) STEP_CONSTS: the scalars above, for the kernels
+
+    @property
+    def obstacles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(``obstacle_edges``, ``obstacle_starts``), the kernels' obstacle argument."""
+        return self.obstacle_edges, self.obstacle_starts
 
 
 def _orca_args(config: CrowdConfig) -> tuple:
@@ -88,7 +119,7 @@ def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool =
     cv_fast = config.predictor == "cv" and config.obs_steps > 0
     need_truth = bool(config.metrics or config.predictor == "truth")
     edges, starts = obstacle_arrays(config)
-    return StepPlan(
+    values = dict(
         fused=bool(fused),
         orca_parallel=bool(orca_parallel),
         orca=orca,
@@ -115,9 +146,16 @@ def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool =
         cost_steps=min(config.cost_predicted_steps, config.obs_steps),
         cost_comfort=float(config.cost_comfort),
         cost_scale=float(config.cost_factor) * float(config.dt),
-        obstacle_edges=edges,
-        obstacle_starts=starts,
         n_obs=int(config.max_observed_humans),
         pad=float(config.padding_value),
+    )
+    consts = np.zeros(1, STEP_CONSTS)
+    for name in STEP_CONSTS.names:
+        consts[name] = values[name]
+    return StepPlan(
+        **values,
+        obstacle_edges=edges,
+        obstacle_starts=starts,
         no_obs=np.empty((0, config.flat_size), np.float32),
+        consts=consts,
     )

@@ -99,6 +99,15 @@ class StepResult:
 
 # ----------------------------------------------------------------------------------------------------------
 # kernels
+def agent_attributes(state: CrowdState) -> tuple:
+    """The ``attrs`` argument of the ORCA and advance kernels: (goal, v_pref, rushing, radius, max_speed,
+    neighbor_dist, max_neighbors, compute, perceived, group) of every agent (a plain tuple: Numba types it
+    as fast as separate arguments, a NamedTuple about twice as slowly)."""
+    s = state
+    return (s.goal, s.v_pref, s.rushing, s.radius, s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute,
+            s.perceived, s.group)  # fmt: skip
+
+
 def _orca_kernel(plan: StepPlan):
     """The raw ORCA kernel the plan selects (serial, or ``prange`` with ``orca_parallel``)."""
     return orca_step_kernel if plan.orca_parallel else orca_kernel_serial
@@ -285,13 +294,8 @@ def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
     position = s.position.copy()
     velocity = s.velocity.copy()
     plan = plan_of(s)
-    args = plan.orca_args
     if plan.orca and plan.fused and not plan.orca_parallel:  # the whole rollout in one Numba call
-        rollout_orca(
-            position, velocity, s.goal, s.v_pref, s.rushing, plan.cap, plan.rushing_speed, s.radius,
-            s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute, s.perceived, s.group, args[0], args[1],
-            args[2], args[3], plan.dt, out,
-        )  # fmt: skip
+        rollout_orca(position, velocity, agent_attributes(s), plan.orca_args, plan.consts, out)
         return out
     if plan.orca:  # lean loop: preferred velocities + the ORCA kernel, one fused integrate-and-store pass
         pref = np.empty_like(position)
@@ -516,22 +520,14 @@ def step(
     terminated, truncated = np.empty(B, bool), np.empty(B, bool)
     goal_change, respawn_check = np.empty(B, bool), np.empty(B, bool)
     # 2. human velocities from the state at t
+    outs = (reward, event, terminated, truncated, d_min, goal_change, respawn_check)
     if plan.steps_fused:  # 2.-5. in one Numba call
-        a = plan.orca_args
         n_check = step_orca_advance(
-            position, state.velocity, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed,
-            state.radius, state.max_speed, state.neighbor_dist, state.max_neighbors, state.compute,
-            state.perceived, state.group, a[0], a[1], a[2], a[3], action, state.step_count, state.potential,
-            state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance, plan.potential_factor,
-            plan.collision_penalty, plan.success_reward, plan.crowdnavpp, plan.discomfort, plan.period,
-            plan.groups, reward, event, terminated, truncated, d_min, goal_change, respawn_check,
-            plan.obstacle_edges, plan.obstacle_starts,
+            position, state.velocity, agent_attributes(state), plan.orca_args, plan.consts, action,
+            (state.step_count, state.potential, state.path_length), stepping, outs, plan.obstacles,
         )  # fmt: skip
     else:
-        n_check = _velocities_and_advance(
-            state, plan, action, stepping, human_actions, reward, event, terminated, truncated, d_min,
-            goal_change, respawn_check,
-        )  # fmt: skip
+        n_check = _velocities_and_advance(state, plan, action, stepping, human_actions, outs)
     respawned = np.zeros((B, N), bool)
     if plan.tail_fused and not n_check and not any_reset:
         # common case: no goal change, respawn or reset: step 7 (+ the observation) in one Numba call
@@ -539,10 +535,9 @@ def step(
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
         sense_cost_fill(
-            position, state.radius, plan.sensor_range, state.visible, *pipe.cv_args(urng), plan.cost_steps,
-            plan.cost_comfort, plan.cost_scale, reward, terminated, truncated, state.episode_return,
-            state.episode_cost, cost, cost_current, cost_predicted, done, state.velocity, state.goal,
-            state.v_pref, plan.n_obs, plan.pad, plan.no_obs if obs_out is None else obs_out,
+            position, state.radius, state.visible, pipe.cv_args(urng), plan.consts, reward, terminated,
+            truncated, (state.episode_return, state.episode_cost), (cost, cost_current, cost_predicted, done),
+            (state.velocity, state.goal, state.v_pref), plan.no_obs if obs_out is None else obs_out,
         )  # fmt: skip
         state.predictions = pipe.predictions
         state.conformal_radius = pipe.radius
@@ -575,10 +570,10 @@ def step(
     if plan.fused and not any_reset:  # common case: cost, episode sums and done in one Numba pass
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
+        sensed = (state.visible, state.predictions, state.conformal_radius, state.prediction_valid)
         cost_finish(
-            position, state.radius, state.visible, state.predictions, state.conformal_radius,
-            state.prediction_valid, plan.cost_steps, plan.cost_comfort, plan.cost_scale, reward, terminated,
-            truncated, state.episode_return, state.episode_cost, cost, cost_current, cost_predicted, done,
+            position, state.radius, sensed, plan.consts, reward, terminated, truncated,
+            (state.episode_return, state.episode_cost), (cost, cost_current, cost_predicted, done),
         )  # fmt: skip
         state.done = done
         res = StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
@@ -596,19 +591,14 @@ def step(
     return res
 
 
-def _velocities_and_advance(state, plan, action, stepping, human_actions, reward, event, terminated,
-                            truncated, d_min, goal_change, respawn_check) -> int:  # fmt: skip
+def _velocities_and_advance(state, plan, action, stepping, human_actions, outs) -> int:
     """Steps 2–5 outside the fused path (social force, groups, API-driven humans, ``prange`` ORCA)."""
     position = state.position
     B = position.shape[0]
+    attrs = agent_attributes(state)
     if plan.orca and plan.fused and not plan.orca_parallel:
         new_velocity = np.empty_like(position)
-        a = plan.orca_args
-        orca_velocities(
-            position, state.velocity, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed,
-            state.radius, state.max_speed, state.neighbor_dist, state.max_neighbors, state.compute,
-            state.perceived, state.group, a[0], a[1], a[2], a[3], new_velocity,
-        )  # fmt: skip
+        orca_velocities(position, state.velocity, attrs, plan.orca_args, plan.consts, new_velocity)
     elif plan.orca:
         pref = np.empty_like(position)
         pref_velocity(position, state.goal, state.v_pref, state.rushing, plan.cap, plan.rushing_speed, pref)
@@ -632,13 +622,19 @@ def _velocities_and_advance(state, plan, action, stepping, human_actions, reward
         scale = np.where(sp > vp, vp / np.where(sp > 0, sp, 1.0), 1.0)
         new_velocity[:, :k] = ha * scale[..., None]
     # 3.-5. integrate, tests, reward (one Numba pass; it also sets the robot's new velocity to the action)
+    counters = (state.step_count, state.potential, state.path_length)
     return advance(
-        position, state.velocity, new_velocity, action, state.goal, state.radius, state.step_count,
-        state.potential, state.path_length, stepping, plan.dt, plan.max_steps, plan.danger_distance,
-        plan.potential_factor, plan.collision_penalty, plan.success_reward, plan.crowdnavpp,
-        plan.discomfort, plan.period, plan.groups, reward, event, terminated, truncated, d_min, goal_change,
-        respawn_check, plan.obstacle_edges, plan.obstacle_starts,
-    )  # fmt: skip
+        position,
+        state.velocity,
+        new_velocity,
+        action,
+        attrs,
+        counters,
+        stepping,
+        plan.consts,
+        outs,
+        plan.obstacles,
+    )
 
 
 def _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_min, respawned, truth, stepping,
@@ -650,8 +646,9 @@ def _finish_slow(state, plan, depths, reward, terminated, truncated, event, d_mi
     if depths is not None and not any_reset:
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
-        finish(reward, depths[0], depths[1], plan.cost_scale, terminated, truncated, state.episode_return,
-                state.episode_cost, cost, cost_current, cost_predicted, done)  # fmt: skip
+        sums = (state.episode_return, state.episode_cost)
+        outs = (cost, cost_current, cost_predicted, done)
+        finish(reward, depths[0], depths[1], plan.cost_scale, terminated, truncated, sums, outs)
         state.done = done
         res = StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
                          respawned, np.zeros(B, bool))  # fmt: skip

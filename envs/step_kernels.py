@@ -64,93 +64,91 @@ def pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, out):  # pra
 
 
 @njit(cache=True)
-def orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
-                     neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
-                     out):  # pragma: no cover  # fmt: skip
+def orca_velocities(position, velocity, attrs, orca, consts, out):  # pragma: no cover
     """:func:`pref_velocity` then the serial ORCA kernel (yields = ¬rushing) in one dispatch (same results
-    as the two calls); fills ``out`` (B, A, 2)."""
+    as the two calls); fills ``out`` (B, A, 2).
+
+    ``attrs``: the agents' (goal, v_pref, rushing, radius, max_speed, neighbor_dist, max_neighbors, compute,
+    perceived, group) state arrays; ``orca``: the plan's ``orca_args`` (params, geometry, links, tree);
+    ``consts``: the plan's :data:`~crowdgrid.envs.plan.STEP_CONSTS` record.
+    """
+    goal, v_pref, rushing, radius, max_speed, neighbor_dist, max_neighbors, compute, perceived, group = attrs
+    params, geometry, links, tree = orca
+    c = consts[0]
     pref = np.empty_like(position)
-    pref_velocity(position, goal, v_pref, rushing, cap, rush_speed, pref)
+    pref_velocity(position, goal, v_pref, rushing, c.cap, c.rushing_speed, pref)
     orca_kernel_serial(position, velocity, radius, pref, max_speed, neighbor_dist, max_neighbors, compute,
                        perceived, ~rushing, group, params, geometry, links, tree, out)  # fmt: skip
 
 
 @njit(cache=True)
-def rollout_orca(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
-                  neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree, dt,
-                  out):  # pragma: no cover  # fmt: skip
+def rollout_orca(position, velocity, attrs, orca, consts, out):  # pragma: no cover
     """Ground-truth ORCA rollout in one dispatch: ``out.shape[2]`` steps of preferred velocities, ORCA and
     p ← p + v·dt from (``position``, ``velocity``) (both modified), storing the human positions in ``out``
-    (B, N, steps, 2). The same arithmetic as the per-step Python loop of :func:`rollout_truth`."""
+    (B, N, steps, 2). The same arithmetic as the per-step Python loop of :func:`rollout_truth`. Arguments as
+    in :func:`orca_velocities`."""
+    dt = consts[0].dt
     nxt = np.empty_like(velocity)
     for k in range(out.shape[2]):
-        orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
-                         neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links,
-                         tree, nxt)  # fmt: skip
+        orca_velocities(position, velocity, attrs, orca, consts, nxt)
         velocity, nxt = nxt, velocity
         integrate_store(position, velocity, dt, out, k)
 
 
 @njit(cache=True)
-def step_orca_advance(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
-                       neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
-                       robot_action, step_count, potential, path_length, stepping, dt, max_steps,
-                       danger_distance, potential_factor, collision_penalty, success_reward, crowdnavpp,
-                       discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
-                       respawn_check, obstacle_edges, obstacle_starts):  # pragma: no cover  # fmt: skip
+def step_orca_advance(
+    position, velocity, attrs, orca, consts, robot_action, counters, stepping, outs, obstacles
+):  # pragma: no cover
     """Steps 2–5 in one dispatch: :func:`orca_velocities` then :func:`advance` (same results as the two
     calls; used when no human is API-driven). Returns ``n_check``."""
     new_velocity = np.empty_like(position)
-    orca_velocities(position, velocity, goal, v_pref, rushing, cap, rush_speed, radius, max_speed,
-                     neighbor_dist, max_neighbors, compute, perceived, group, params, geometry, links, tree,
-                     new_velocity)  # fmt: skip
-    return advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential,
-                    path_length, stepping, dt, max_steps, danger_distance, potential_factor,
-                    collision_penalty, success_reward, crowdnavpp, discomfort, period, groups, reward, event,
-                    terminated, truncated, d_min, goal_change, respawn_check, obstacle_edges,
-                    obstacle_starts)  # fmt: skip
+    orca_velocities(position, velocity, attrs, orca, consts, new_velocity)
+    return advance(
+        position, velocity, new_velocity, robot_action, attrs, counters, stepping, consts, outs, obstacles
+    )
 
 
 @njit(cache=True)
-def cost_finish(position, radius, visible, predictions, conformal_radius, prediction_valid, kc, comfort,
-                 scale, reward, terminated, truncated, episode_return, episode_cost, cost, cost_current,
-                 cost_predicted, done):  # pragma: no cover  # fmt: skip
-    """:func:`_cost_depths` (the cost module's kernel on the state's slices) then :func:`finish`, in one
-    dispatch (same results)."""
+def cost_finish(
+    position, radius, sensed, consts, reward, terminated, truncated, sums, outs
+):  # pragma: no cover
+    """The cost module's kernel on the state's slices, then :func:`finish`, in one dispatch (same results).
+
+    ``sensed``: (visible, predictions, conformal_radius, prediction_valid); ``sums``: (episode_return,
+    episode_cost), updated; ``outs``: the (cost, cost_current, cost_predicted, done) outputs.
+    """
+    visible, predictions, conformal_radius, prediction_valid = sensed
+    c = consts[0]
+    kc = c.cost_steps
     B = position.shape[0]
     current = np.empty(B)
     predicted = np.empty(B)
     intrusion_kernel(position[:, -1], radius[:, -1], position[:, :-1], radius[:, :-1], visible,
-                    predictions[:, :, :kc], conformal_radius[:, :, :kc], prediction_valid, comfort, current,
-                    predicted)  # fmt: skip
-    finish(reward, current, predicted, scale, terminated, truncated, episode_return, episode_cost, cost,
-            cost_current, cost_predicted, done)  # fmt: skip
+                     predictions[:, :, :kc], conformal_radius[:, :, :kc], prediction_valid, c.cost_comfort,
+                     current, predicted)  # fmt: skip
+    finish(reward, current, predicted, c.cost_scale, terminated, truncated, sums, outs)
 
 
 @njit(cache=True)
-def sense_cost_fill(position, radius, sensor_range, visible,
-                     past_predictions, past_radius, past_valid, delta, weights, index, gammas, alpha, sigma,
-                     eta, loss_seed, do_update, uniforms, history, history_mask, scores, score_valid, covered,
-                     dt, predictions, prediction_valid, mode_mean, lo, hi, conformal_radius,
-                     kc, comfort, scale, reward, terminated, truncated, episode_return, episode_cost, cost,
-                     cost_current, cost_predicted, done, velocity, goal, v_pref, n_obs, pad,
-                     obs):  # pragma: no cover  # fmt: skip
+def sense_cost_fill(
+    position, radius, visible, cv, consts, reward, terminated, truncated, sums, outs, shown, obs
+):  # pragma: no cover
     """Step 7 of the common case in one dispatch: :func:`visibility`, the uncertainty pipeline's CV step
-    (``observe_cv_fused``, arguments from ``UncertaintyPipeline.cv_args``), :func:`cost_finish` and, when
-    ``obs`` has B rows, the flat observation (``observation.fill_observation``). Same results as the calls
-    one by one."""
-    visibility(position, radius, sensor_range, visible)
+    (``observe_cv_fused``; ``cv`` = ``UncertaintyPipeline.cv_args``), :func:`cost_finish` and, when ``obs``
+    has B rows, the flat observation (``observation.fill_observation`` of ``shown`` = (velocity, goal,
+    v_pref)). Same results as the calls one by one."""
+    memory, gammas, uniforms, cv_consts = cv
+    c = consts[0]
+    visibility(position, radius, c.sensor_range, visible)
     humans = np.ascontiguousarray(position[:, :-1])
-    observe_cv_fused(humans, visible, past_predictions, past_radius, past_valid, delta, weights, index,
-                      gammas, alpha, sigma, eta, loss_seed, do_update, uniforms, history, history_mask,
-                      scores, score_valid, covered, dt, predictions, prediction_valid, mode_mean, lo, hi,
-                      conformal_radius)  # fmt: skip
-    cost_finish(position, radius, visible, predictions, conformal_radius, prediction_valid, kc, comfort,
-                 scale, reward, terminated, truncated, episode_return, episode_cost, cost, cost_current,
-                 cost_predicted, done)  # fmt: skip
+    observe_cv_fused(humans, visible, memory, gammas, uniforms, cv_consts)
+    predictions, prediction_valid, conformal_radius = memory[8], memory[9], memory[10]
+    sensed = (visible, predictions, conformal_radius, prediction_valid)
+    cost_finish(position, radius, sensed, consts, reward, terminated, truncated, sums, outs)
     if obs.shape[0] == position.shape[0]:
+        velocity, goal, v_pref = shown
         fill_observation(position, velocity, goal, radius, v_pref, visible, predictions, prediction_valid,
-                          conformal_radius, n_obs, pad, obs)  # fmt: skip
+                         conformal_radius, c.n_obs, c.pad, obs)  # fmt: skip
 
 
 @njit(cache=True)
@@ -165,21 +163,36 @@ def any_arrived(position, goal, radius, b):  # pragma: no cover
 
 
 @njit(cache=True)
-def advance(position, velocity, new_velocity, robot_action, goal, radius, step_count, potential, path_length,
-             stepping, dt, max_steps, danger_distance, potential_factor, collision_penalty, success_reward,
-             crowdnavpp, discomfort, period, groups, reward, event, terminated, truncated, d_min, goal_change,
-             respawn_check, obstacle_edges, obstacle_starts):  # fmt: skip
+def advance(
+    position, velocity, new_velocity, robot_action, attrs, counters, stepping, consts, outs, obstacles
+):
     """Steps 3–5 for every env in place: integrate, collision/goal tests, reward, potential, event.
 
-    ``new_velocity`` (B, A, 2) are the human velocities; the robot's (slot N) is ``robot_action`` (B, 2).
-    Fills the (B,) outputs reward, event, terminated, truncated, d_min, goal_change, respawn_check (allocated
-    by the caller: arrays allocated in Numba cost more to return) and returns ``n_check``, the number of envs
-    with ``respawn_check``. ``goal_change[b]``: a stepping env at a multiple of the goal-change period;
-    ``respawn_check[b]``: a stepping env where some human reached its goal (always for groups: their test is
-    on centroids) or whose goals change. ``obstacle_edges`` / ``obstacle_starts``
-    (:func:`crowdgrid.envs.scenarios.obstacle_arrays`): the robot colliding with a static obstacle (centre
-    inside a polygon or within r_r of an edge) is a collision too; ``d_min`` stays the human edge distance.
+    ``new_velocity`` (B, A, 2) are the human velocities; the robot's (slot N) is ``robot_action`` (B, 2);
+    ``attrs`` as in :func:`orca_velocities` (goal and radius are read).
+    ``counters`` = (step_count, potential, path_length), updated. ``outs`` = the (B,) outputs (reward, event,
+    terminated, truncated, d_min, goal_change, respawn_check), filled (allocated by the caller: arrays
+    allocated in Numba cost more to return); returns ``n_check``, the number of envs with ``respawn_check``.
+    ``goal_change[b]``: a stepping env at a multiple of the goal-change period; ``respawn_check[b]``: a
+    stepping env where some human reached its goal (always for groups: their test is on centroids) or whose
+    goals change. ``obstacles`` = (edges, starts) (:func:`crowdgrid.envs.scenarios.obstacle_arrays`): the
+    robot colliding with a static obstacle (centre inside a polygon or within r_r of an edge) is a collision
+    too; ``d_min`` stays the human edge distance. ``consts``: the plan's
+    :data:`~crowdgrid.envs.plan.STEP_CONSTS` record.
     """
+    goal, radius = attrs[0], attrs[3]
+    step_count, potential, path_length = counters
+    reward, event, terminated, truncated, d_min, goal_change, respawn_check = outs
+    obstacle_edges, obstacle_starts = obstacles
+    c = consts[0]
+    dt, max_steps, danger_distance, potential_factor = (
+        c.dt,
+        c.max_steps,
+        c.danger_distance,
+        c.potential_factor,
+    )
+    collision_penalty, success_reward, crowdnavpp = c.collision_penalty, c.success_reward, c.crowdnavpp
+    discomfort, period, groups = c.discomfort, c.period, c.groups
     B, A = radius.shape
     N = A - 1
     n_check = 0
@@ -281,9 +294,11 @@ def combine_cost(current, predicted, scale, cost, cost_current, cost_predicted):
 
 
 @njit(cache=True)
-def finish(reward, current, predicted, scale, terminated, truncated, episode_return, episode_cost, cost,
-            cost_current, cost_predicted, done):  # fmt: skip  # pragma: no cover
-    """:func:`combine_cost`, then the episode sums and done (one pass)."""
+def finish(reward, current, predicted, scale, terminated, truncated, sums, outs):  # pragma: no cover
+    """:func:`combine_cost`, then the episode sums and done (one pass). ``sums`` = (episode_return,
+    episode_cost), updated; ``outs`` = the (cost, cost_current, cost_predicted, done) outputs."""
+    episode_return, episode_cost = sums
+    cost, cost_current, cost_predicted, done = outs
     combine_cost(current, predicted, scale, cost, cost_current, cost_predicted)
     for b in range(reward.shape[0]):
         episode_return[b] += reward[b]

@@ -62,13 +62,49 @@ class UncertaintyState:
     score_valid: np.ndarray  # (B, N, K) bool
     covered: np.ndarray  # (B, N, K) bool, ε ≤ radius published at t-k
 
+    def arrays(self) -> tuple:
+        """Every array above in field order: the ``memory`` argument of the pipeline's kernels."""
+        return (
+            self.history,
+            self.history_mask,
+            self.past_predictions,
+            self.past_radius,
+            self.past_valid,
+            self.delta,
+            self.weights,
+            self.index,
+            self.predictions,
+            self.prediction_valid,
+            self.radius,
+            self.scores,
+            self.score_valid,
+            self.covered,
+        )
+
+
+CV_CONSTS = np.dtype(
+    [
+        ("alpha", np.float64),  # target miscoverage
+        ("sigma", np.float64),  # DtACI weight floor
+        ("eta", np.float64),  # DtACI learning rate
+        ("loss_seed", np.bool_),  # the reference's sign of the expert loss
+        ("has_uncertainty", np.bool_),  # update the experts and publish radii (False: radii 0)
+        ("dt", np.float64),  # [s]
+        ("mode_mean", np.bool_),  # weighted-mean radius instead of the sampled expert's
+        ("lo", np.float64),  # [m] output radius bounds
+        ("hi", np.float64),
+    ]
+)
+"""Record of the pipeline's scalar settings, the ``consts`` argument of its kernels."""
+
 
 @njit(cache=True)
-def _score_update_append(
-    positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
-    gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
-    history, history_mask, scores, score_valid, covered,
-):  # fmt: skip
+def _score_update_append(positions, visible, memory, gammas, uniforms, consts):
+    """Score the stored predictions against ``positions``, update the experts, append to the history."""
+    history, history_mask, past_predictions, past_radius, past_valid, delta, weights, index = memory[:8]
+    scores, score_valid, covered = memory[11:]
+    c = consts[0]
+    alpha, sigma, eta, loss_seed, do_update = c.alpha, c.sigma, c.eta, c.loss_seed, c.has_uncertainty
     B, N, K = past_valid.shape
     M = gammas.shape[0]
     H = history.shape[2]
@@ -149,10 +185,21 @@ def _cv_predict(history, history_mask, dt, out):
 
 
 @njit(cache=True)
-def _publish_store(
-    predictions, prediction_valid, delta, weights, index, mode_mean, has_uncertainty, lo, hi,
-    radius, past_predictions, past_radius, past_valid,
-):  # fmt: skip
+def _publish_store(memory, consts):
+    """Publish this step's radii (0 where invalid) and push predictions and radii onto the past stacks."""
+    (
+        past_predictions,
+        past_radius,
+        past_valid,
+        delta,
+        weights,
+        index,
+        predictions,
+        prediction_valid,
+        radius,
+    ) = memory[2:11]
+    c = consts[0]
+    mode_mean, has_uncertainty, lo, hi = c.mode_mean, c.has_uncertainty, c.lo, c.hi
     B, N, K, M = delta.shape
     for b in range(B):
         for h in range(N):
@@ -186,24 +233,15 @@ def _publish_store(
 
 
 @njit(cache=True)
-def observe_cv_fused(
-    positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
-    gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
-    history, history_mask, scores, score_valid, covered,
-    dt, predictions, prediction_valid, mode_mean, lo, hi, radius,
-):  # fmt: skip
-    """The whole CV step in one dispatch (score, update, append, predict, publish, store)."""
-    _score_update_append(
-        positions, visible, past_predictions, past_radius, past_valid, delta, weights, index,
-        gammas, alpha, sigma, eta, loss_seed, do_update, uniforms,
-        history, history_mask, scores, score_valid, covered,
-    )  # fmt: skip
-    _cv_predict(history, history_mask, dt, predictions)
+def observe_cv_fused(positions, visible, memory, gammas, uniforms, consts):
+    """The whole CV step in one dispatch (score, update, append, predict, publish, store). ``memory``:
+    :meth:`UncertaintyState.arrays`; ``consts``: the pipeline's ``cv_consts`` (:data:`CV_CONSTS`)."""
+    _score_update_append(positions, visible, memory, gammas, uniforms, consts)
+    history, history_mask = memory[0], memory[1]
+    predictions, prediction_valid = memory[8], memory[9]
+    _cv_predict(history, history_mask, consts[0].dt, predictions)
     prediction_valid[...] = visible
-    _publish_store(
-        predictions, prediction_valid, delta, weights, index, mode_mean, do_update, lo, hi,
-        radius, past_predictions, past_radius, past_valid,
-    )  # fmt: skip
+    _publish_store(memory, consts)
 
 
 @njit(cache=True)
@@ -300,6 +338,21 @@ class UncertaintyPipeline:
         self._sampled = self._has_uncertainty and mode == "sample"
         self._loss_seed = aci_loss == "seed"
         self._mode_mean = mode == "mean"
+        self.cv_consts = np.array(
+            [
+                (
+                    self.alpha,
+                    _SIGMA,
+                    _ETA,
+                    self._loss_seed,
+                    self._has_uncertainty,
+                    self.dt,
+                    self._mode_mean,
+                    *_CLIP,
+                )
+            ],
+            CV_CONSTS,
+        )  # (1,) record in CV_CONSTS field order
         self._zeros = np.zeros((B, N, K))
         self._no_index = np.zeros((1, 1, 1), np.int64)  # placeholder index for respawns (expert j = 0)
         self.state = UncertaintyState(
@@ -392,19 +445,14 @@ class UncertaintyPipeline:
         observe_cv_fused(positions, visible, *self.cv_args(rng))
 
     def cv_args(self, rng: np.random.Generator) -> tuple:
-        """The arguments of ``observe_cv_fused`` after (positions, visible), drawing this step's DtACI
-        uniforms from ``rng`` (nothing is drawn in ``"mean"`` mode or without uncertainty). For callers that
-        fuse the CV step into a larger Numba kernel (the crowd env's step)."""
-        s = self.state
+        """The arguments of ``observe_cv_fused`` after (positions, visible): (memory, gammas, uniforms,
+        consts), drawing this step's DtACI uniforms from ``rng`` (nothing is drawn in ``"mean"`` mode or
+        without uncertainty). For callers that fuse the CV step into a larger Numba kernel (the crowd env's
+        step)."""
         uniforms = (
             rng.random((self.num_envs, self.num_humans, self.horizon)) if self._sampled else self._zeros
         )
-        return (
-            s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
-            self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, self._has_uncertainty, uniforms,
-            s.history, s.history_mask, s.scores, s.score_valid, s.covered,
-            self.dt, s.predictions, s.prediction_valid, self._mode_mean, _CLIP[0], _CLIP[1], s.radius,
-        )  # fmt: skip
+        return self.state.arrays(), self.gammas, uniforms, self.cv_consts
 
     def observe(
         self,
@@ -428,21 +476,12 @@ class UncertaintyPipeline:
         if visible.shape != (B, N):
             raise ValueError(f"visible must have shape {(B, N)}, got {visible.shape}")
         s = self.state
-        has_unc = self._has_uncertainty
         uniforms = rng.random((B, N, K)) if self._sampled else self._zeros
+        memory = s.arrays()
         if K and self.predictor_name == "cv":
-            observe_cv_fused(
-                positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights,
-                s.index, self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, has_unc, uniforms,
-                s.history, s.history_mask, s.scores, s.score_valid, s.covered,
-                self.dt, s.predictions, s.prediction_valid, self._mode_mean, _CLIP[0], _CLIP[1], s.radius,
-            )  # fmt: skip
+            observe_cv_fused(positions, visible, memory, self.gammas, uniforms, self.cv_consts)
             return
-        _score_update_append(
-            positions, visible, s.past_predictions, s.past_radius, s.past_valid, s.delta, s.weights, s.index,
-            self.gammas, self.alpha, _SIGMA, _ETA, self._loss_seed, has_unc, uniforms,
-            s.history, s.history_mask, s.scores, s.score_valid, s.covered,
-        )  # fmt: skip
+        _score_update_append(positions, visible, memory, self.gammas, uniforms, self.cv_consts)
         if K == 0:
             return
         if self.predictor_name == "truth":
@@ -455,7 +494,4 @@ class UncertaintyPipeline:
         else:
             s.predictions[...] = self._predictor.predict_batch(s.history, s.history_mask)
         s.prediction_valid[...] = visible
-        _publish_store(
-            s.predictions, s.prediction_valid, s.delta, s.weights, s.index, self._mode_mean, has_unc,
-            _CLIP[0], _CLIP[1], s.radius, s.past_predictions, s.past_radius, s.past_valid,
-        )  # fmt: skip
+        _publish_store(memory, self.cv_consts)
