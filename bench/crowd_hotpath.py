@@ -178,6 +178,7 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
     the CPU budget behind the batched target (200k env-steps/s on 2 cores = 10 CPU-µs per env-step)."""
     from crowdgrid.envs import sim
     from crowdgrid.envs.config import CrowdConfig
+    from crowdgrid.envs.step_kernels import orca_velocities
 
     cfg = CrowdConfig.preset("default")
     state = sim.make_state(cfg, batch)
@@ -187,8 +188,7 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
     for _ in range(10):
         res = sim.step(state, np.full((batch, 2), 0.3), rngs, reset_envs=done)
         done = res.terminated | res.truncated
-    plan = sim.plan_of(state) if hasattr(sim, "plan_of") else sim._plan(cfg)
-    a = plan.orca_args
+    plan = sim.plan_of(state)
     urng = np.random.default_rng(0)
     pipe = state.uncertainty
     out = np.empty_like(state.position)
@@ -199,12 +199,8 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
         done = r.terminated | r.truncated
 
     def orca():
-        s = state
-        sim._orca_velocities(
-            s.position, s.velocity, s.goal, s.v_pref, s.rushing, plan.cap, plan.rushing_speed, s.radius,
-            s.max_speed, s.neighbor_dist, s.max_neighbors, s.compute, s.perceived, s.group, a[0], a[1], a[2],
-            a[3], out,
-        )  # fmt: skip
+        attrs = sim.agent_attributes(state)
+        orca_velocities(state.position, state.velocity, attrs, plan.orca_args, plan.consts, out)
 
     pieces = [
         ("core step (whole, with auto-resets)", whole),

@@ -17,15 +17,16 @@ episode (respawn, goal change) the last draw is kept so a step never fails.
 
 from __future__ import annotations
 
-import ctypes
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import overload
+from numba import njit
 
 from crowdgrid.agents.geometry import nearest_on_polygon, polygon_edges
 from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
+from crowdgrid.agents.rng import numba_rng
+from crowdgrid.agents.rng import random as _random
+from crowdgrid.agents.rng import uniform as _uniform
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
 from crowdgrid.envs.state import CrowdState
 
@@ -47,95 +48,7 @@ OBSTACLE_LAYOUTS: dict[str, tuple[tuple[tuple[float, float], ...], ...]] = {
 }
 """Example obstacle sets for ``CrowdConfig.obstacles`` (CCW polygons [m])."""
 
-# ----------------------------------------------------------------------------------------------------------
-# Draws inside Numba without passing a Generator: passing one costs ~7.5 µs per call (Numba boxes its
-# bit generator through ctypes), more than the sampler itself. For numpy's PCG64 the samplers get instead a
-# (4,) uint64 view of the generator's own state [state_lo, state_hi, inc_lo, inc_hi] and step PCG64 (XSL-RR,
-# numpy's multiplier) in place: the same doubles as ``Generator.random`` / ``uniform``, and the Generator's
-# stream continues exactly where the sampler left it. Other bit generators keep the Generator path.
-_PCG_MULT_HI = np.uint64(2549297995355413924)
-_PCG_MULT_LO = np.uint64(4865540595714422341)
-
-
-@njit(cache=True)
-def _mulhi64(a, b):  # pragma: no cover
-    """High 64 bits of the 128-bit product a·b (uint64)."""
-    m32 = np.uint64(0xFFFFFFFF)
-    s32 = np.uint64(32)
-    a_lo, a_hi = a & m32, a >> s32
-    b_lo, b_hi = b & m32, b >> s32
-    p0, p1, p2, p3 = a_lo * b_lo, a_lo * b_hi, a_hi * b_lo, a_hi * b_hi
-    mid = (p0 >> s32) + (p1 & m32) + (p2 & m32)
-    return p3 + (p1 >> s32) + (p2 >> s32) + (mid >> s32)
-
-
-@njit(cache=True)
-def _pcg64_next_double(rs):  # pragma: no cover
-    """numpy's ``PCG64`` next_double on the state view ``rs``: s ← s·M + inc (mod 2^128), XSL-RR output."""
-    s_lo, s_hi = rs[0], rs[1]
-    lo = s_lo * _PCG_MULT_LO
-    hi = _mulhi64(s_lo, _PCG_MULT_LO) + s_lo * _PCG_MULT_HI + s_hi * _PCG_MULT_LO
-    new_lo = lo + rs[2]
-    new_hi = hi + rs[3] + (np.uint64(1) if new_lo < lo else np.uint64(0))
-    rs[0] = new_lo
-    rs[1] = new_hi
-    v = new_hi ^ new_lo
-    rot = new_hi >> np.uint64(58)
-    out = (v >> rot) | (v << ((np.uint64(64) - rot) & np.uint64(63)))
-    return np.float64(out >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
-def _random(g):  # pragma: no cover - replaced by the overload inside Numba
-    raise NotImplementedError
-
-
-def _uniform(g, lo, hi):  # pragma: no cover - replaced by the overload inside Numba
-    raise NotImplementedError
-
-
-@overload(_random)
-def _random_impl(g):
-    if isinstance(g, types.Array):
-        return lambda g: _pcg64_next_double(g)
-    return lambda g: g.random()
-
-
-@overload(_uniform)
-def _uniform_impl(g, lo, hi):
-    if isinstance(g, types.Array):  # numba's Generator.uniform: lo + (hi - lo)·next_double
-        return lambda g, lo, hi: lo + (hi - lo) * _pcg64_next_double(g)
-    return lambda g, lo, hi: g.uniform(lo, hi)
-
-
-_RNG_VIEWS: dict[int, tuple[np.random.Generator, object]] = {}
-
-
-def rng_arg(rng: np.random.Generator):
-    """What the Numba samplers take for ``rng``: the PCG64 state view (cached; it keeps ``rng`` alive so the
-    id is never reused), or ``rng`` itself for other bit generators or an unexpected memory layout."""
-    entry = _RNG_VIEWS.get(id(rng))
-    if entry is not None and entry[0] is rng:
-        return entry[1]
-    view = rng
-    bg = getattr(rng, "bit_generator", None)
-    if type(bg) is np.random.PCG64:
-        try:
-            ptr = ctypes.c_void_p.from_address(bg.ctypes.state_address).value  # pcg64_state.pcg_state
-            cand = np.ctypeslib.as_array((ctypes.c_uint64 * 4).from_address(ptr))
-            st = bg.state["state"]
-            if (
-                int(cand[0]) | (int(cand[1]) << 64) == st["state"]
-                and int(cand[2]) | (int(cand[3]) << 64) == (st["inc"])
-            ):
-                view = cand
-        except (AttributeError, TypeError, ValueError, KeyError):  # pragma: no cover
-            view = rng
-    if len(_RNG_VIEWS) > 4096:
-        _RNG_VIEWS.clear()
-    _RNG_VIEWS[id(rng)] = (rng, view)
-    return view
-
-
+# Draws inside Numba go through crowdgrid.agents.rng: the in-place PCG64 view of each env's Generator.
 _NO_EDGES = np.zeros((0, 4))
 _NO_STARTS = np.zeros(1, np.int64)
 
@@ -497,7 +410,7 @@ def _reset_robot(state: CrowdState, b: int, rng: np.random.Generator) -> None:
     a = float(cfg.arena_half_width)
     edges, starts = _obstacles(state)
     ok = _robot_start_goal(
-        rng_arg(rng), a, float(cfg.robot_min_start_goal), float(room), edges, starts, _MAX_TRIES,
+        numba_rng(rng), a, float(cfg.robot_min_start_goal), float(room), edges, starts, _MAX_TRIES,
         state.position[b, N], state.goal[b, N],
     )  # fmt: skip
     if not ok:
@@ -550,7 +463,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         )
     if cfg.layout == "circle":
         ok = _circle_spawn_all(
-            rng_arg(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
+            numba_rng(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
             state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
             float(cfg.human_radius_min),
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
@@ -602,7 +515,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         return
     if cfg.layout == "circle":
         _circle_goal_change_env(
-            rng_arg(rng), state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
+            numba_rng(rng), state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
             float(cfg.goal_change_prob), float(cfg.goal_change_noise), float(cfg.circle_radius),
             float(cfg.spawn_clearance), _MAX_TRIES, *_obstacles(state),
         )  # fmt: skip
@@ -657,7 +570,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
         return mask
     if cfg.layout == "circle":
         _circle_respawn_env(
-            rng_arg(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
+            numba_rng(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
             state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
             float(cfg.human_radius_min),
             float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),

@@ -29,9 +29,10 @@ Step (spec 3-5), all proposals from the state at the start of the step:
    robot into the object's); terminated when the object is on the goal. Truncated when
    ``t == max_steps`` and not terminated.
 
-Randomness: each env owns a SplitMix64 stream (``GridState.rng``) seeded by the adapter from its
-``np.random.Generator``; reset placement and the human / obstacle random moves draw from it, so an env's
-episode depends only on its seed, whatever B (this is what makes the B = 1 env and the batch agree).
+Randomness: each env owns a SplitMix64 stream (``GridState.rng``, :mod:`crowdgrid.agents.rng`) seeded by
+the adapter from its ``np.random.Generator``; reset placement and the human / obstacle random moves draw from
+it, so an env's episode depends only on its seed, whatever B (this is what makes the B = 1 env and the batch
+agree).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ import numpy as np
 from numba import njit
 
 from crowdgrid.agents.astar_human import DX, DY, bfs_field, descend
+from crowdgrid.agents.rng import splitmix_randint as _randint
+from crowdgrid.agents.rng import splitmix_random as _rand
 from crowdgrid.agents.waypoint_obstacle import patrol_target
 from crowdgrid.gridworld.config import GridConfig
 from crowdgrid.gridworld.fields import acquire
@@ -91,23 +94,6 @@ P_H, P_O, R_STEP, R_ILLEGAL, R_CONNECT, R_GOAL, MAX_STEPS, OBSTACLE_ON, TRANSPOR
     range(11)
 )
 NUM_PARAMS = 11
-
-
-@njit(cache=True)
-def _rand(rng: np.ndarray, b: int) -> float:
-    """Next uniform [0, 1) of env ``b``'s SplitMix64 stream (Steele, Lea, Flood, OOPSLA 2014)."""
-    s = rng[b] + np.uint64(0x9E3779B97F4A7C15)
-    rng[b] = s
-    z = (s ^ (s >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
-    return np.float64(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True)
-def _randint(rng: np.ndarray, b: int, n: int) -> int:
-    k = int(_rand(rng, b) * n)
-    return k if k < n else n - 1
 
 
 @njit(cache=True)
