@@ -24,6 +24,7 @@ from crowdgrid.envs.observation import (
     flat_observation,
     flat_space,
 )
+from crowdgrid.envs.plan import Samplers
 from crowdgrid.envs.state import obstacle_polygons, world_view
 
 __all__ = ["ROBOT", "CrowdNavParallelEnv", "make_config", "zero_info"]
@@ -133,9 +134,11 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
     truncations bootstrap. No timeout penalty. All tests use the post-step state.
 
     ## Arguments
-    ``CrowdNavParallelEnv(config=None, *, render_mode=None, **fields)``: any :class:`CrowdConfig` field as a
-    keyword, ``scenario=`` (preset name) and ``max_cycles=`` (alias of ``max_steps``). ``render_mode``:
-    ``"rgb_array"`` (uint8 H×W×3) or ``"human"`` (a window opened on the first ``render()``).
+    ``CrowdNavParallelEnv(config=None, *, render_mode=None, samplers=None, **fields)``: any
+    :class:`CrowdConfig` field as a keyword, ``scenario=`` (preset name) and ``max_cycles=`` (alias of
+    ``max_steps``). ``render_mode``: ``"rgb_array"`` (uint8 H×W×3) or ``"human"`` (a window opened on the
+    first ``render()``). ``samplers``: a :class:`crowdgrid.envs.plan.Samplers` replacing the scenario's
+    reset, goal-change or respawn rule (default: the scenario module's).
 
     ## Version history
     * v0: initial release. Later additions that leave every v0 episode unchanged: the ``obstacles`` option
@@ -149,7 +152,14 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
         "is_parallelizable": True,
     }
 
-    def __init__(self, config: CrowdConfig | None = None, *, render_mode: str | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        config: CrowdConfig | None = None,
+        *,
+        render_mode: str | None = None,
+        samplers: Samplers | None = None,
+        **kwargs: Any,
+    ):
         self.config = make_config(config, **kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -176,7 +186,7 @@ class CrowdNavParallelEnv(ParallelEnv[str, Any, np.ndarray]):
             self.action_spaces[agent] = human_space
         A = cfg.num_humans + 1
         self.state_space = spaces.Box(-np.inf, np.inf, (A, len(_STATE_COLUMNS)), np.float32)
-        self._state = sim.make_state(cfg, 1)
+        self._state = sim.make_state(cfg, 1, samplers=samplers)
         self.np_random: np.random.Generator | None = None
         self.np_random_seed: int | None = None
         self._uncertainty_rng: np.random.Generator | None = None

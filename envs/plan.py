@@ -19,15 +19,31 @@ arguments of :func:`build_plan`:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from crowdgrid.agents.orca import orca_params, prepare_obstacles
+from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays
 
-__all__ = ["STEP_CONSTS", "StepPlan", "build_plan"]
+__all__ = ["STEP_CONSTS", "Samplers", "StepPlan", "build_plan"]
+
+
+class Samplers(NamedTuple):
+    """The scenario samplers a step calls, each ``(state, b, rng)`` on env ``b`` with that env's generator:
+    ``reset_env`` places everyone for a new episode, ``change_goals`` draws the periodic goal changes, and
+    ``respawn`` re-creates the humans that arrived, returning the (N,) bool mask of those re-created.
+    Defaults: :mod:`crowdgrid.envs.scenarios`. Pass others to ``sim.make_state`` or the envs'
+    ``samplers=`` to test a different scenario rule without editing the package."""
+
+    reset_env: Callable[[Any, int, Any], None] = scenarios.reset_env
+    change_goals: Callable[[Any, int, Any], None] = scenarios.change_goals
+    respawn: Callable[[Any, int, Any], Any] = scenarios.respawn
+
 
 STEP_CONSTS = np.dtype(
     [
@@ -91,6 +107,7 @@ class StepPlan:
     pad: float  # observation padding value
     no_obs: np.ndarray  # (0, flat_size) float32: "no observation requested" for the fused tail kernel
     consts: np.ndarray  # (1,) STEP_CONSTS: the scalars above, for the kernels
+    samplers: Samplers  # the scenario samplers the step calls
 
     @property
     def obstacles(self) -> tuple[np.ndarray, np.ndarray]:
@@ -111,8 +128,13 @@ def _orca_args(config: CrowdConfig) -> tuple:
     return (params, *prepare_obstacles(polygons).arrays())
 
 
-def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool = False) -> StepPlan:
-    """The :class:`StepPlan` of ``config`` (see the module docstring for ``fused`` and ``orca_parallel``)."""
+def build_plan(
+    config: CrowdConfig, *, fused: bool = True, orca_parallel: bool = False, samplers: Samplers | None = None
+) -> StepPlan:
+    """The :class:`StepPlan` of ``config`` (see the module docstring for ``fused`` and ``orca_parallel``;
+    ``samplers``: :class:`Samplers`, default the scenario module's)."""
+    if samplers is not None and not isinstance(samplers, Samplers):
+        raise ValueError(f"samplers must be a crowdgrid.envs.plan.Samplers, got {type(samplers).__name__}")
     cap = config.human_pref_speed_cap
     is_orca = config.human_model == "orca"
     orca = is_orca and not config.groups
@@ -158,4 +180,5 @@ def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool =
         obstacle_starts=starts,
         no_obs=np.empty((0, config.flat_size), np.float32),
         consts=consts,
+        samplers=Samplers() if samplers is None else samplers,
     )

@@ -32,11 +32,10 @@ import numpy as np
 from crowdgrid.agents.groups import formation_velocities
 from crowdgrid.agents.orca import orca_kernel_serial, orca_step_kernel
 from crowdgrid.agents.social_force import social_force_group_step, social_force_step
-from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.cost import intrusion_kernel
 from crowdgrid.envs.observation import fill_observation
-from crowdgrid.envs.plan import StepPlan, build_plan
+from crowdgrid.envs.plan import Samplers, StepPlan, build_plan
 from crowdgrid.envs.state import CrowdState, allocate_state
 from crowdgrid.envs.step_kernels import (
     advance,
@@ -126,10 +125,11 @@ def _orca(plan: StepPlan, position, velocity, radius, pref, max_speed, neighbor_
 
 # ----------------------------------------------------------------------------------------------------------
 def make_state(
-    config: CrowdConfig, num_envs: int = 1, *, fused: bool = True, orca_parallel: bool = False
+    config: CrowdConfig, num_envs: int = 1, *, samplers: Samplers | None = None, **how
 ) -> CrowdState:
     """Allocate the state of ``num_envs`` envs with its uncertainty pipeline and step plan (call
-    :func:`reset` next). ``fused`` / ``orca_parallel``: how the step runs, see :mod:`crowdgrid.envs.plan`."""
+    :func:`reset` next). ``samplers`` (the scenario samplers) and ``how`` (``fused``, ``orca_parallel``: how
+    the step runs) go to :func:`crowdgrid.envs.plan.build_plan`."""
     state = allocate_state(config, num_envs)
     state.compute[:, : config.num_human_agents] = False
     state.uncertainty = UncertaintyPipeline(
@@ -143,7 +143,7 @@ def make_state(
         aci_loss=config.aci_loss,
         mode=config.aci_mode,
     )
-    state.plan = build_plan(config, fused=fused, orca_parallel=orca_parallel)
+    state.plan = build_plan(config, samplers=samplers, **how)
     return state
 
 
@@ -161,6 +161,7 @@ def set_plan(state: CrowdState, *, fused: bool | None = None, orca_parallel: boo
         state.config,
         fused=plan.fused if fused is None else fused,
         orca_parallel=plan.orca_parallel if orca_parallel is None else orca_parallel,
+        samplers=plan.samplers,
     )
 
 
@@ -439,11 +440,11 @@ def reset(
     B = state.num_envs
     if len(rngs) != B:
         raise ValueError(f"need one generator per env: got {len(rngs)} for {B} envs")
-    plan_of(state)
+    samplers = plan_of(state).samplers
     envs = np.ones(B, bool) if envs is None else np.asarray(envs, bool)
     urng = rngs[0] if uncertainty_rng is None else uncertainty_rng
     for b in np.flatnonzero(envs):
-        scenarios.reset_env(state, int(b), rngs[b])
+        samplers.reset_env(state, int(b), rngs[b])
     _reset_counters(state, envs)
     if state.uncertainty is not None:
         state.uncertainty.reset(urng, envs)
@@ -549,17 +550,17 @@ def step(
     if n_check:
         for b in np.flatnonzero(respawn_check):
             if goal_change[b]:
-                scenarios.change_goals(state, int(b), rngs[b])
+                plan.samplers.change_goals(state, int(b), rngs[b])
                 # respawn only re-creates humans at their goal (no draws otherwise): skip the call if none is
                 if not (plan.groups or any_arrived(position, state.goal, state.radius, b)):
                     continue
-            respawned[b] = scenarios.respawn(state, int(b), rngs[b])
+            respawned[b] = plan.samplers.respawn(state, int(b), rngs[b])
         if state.uncertainty is not None and respawned.any():
             state.uncertainty.respawn(respawned)
     # auto-reset envs (their step above is discarded)
     if any_reset:
         for b in np.flatnonzero(resetting):
-            scenarios.reset_env(state, int(b), rngs[b])
+            plan.samplers.reset_env(state, int(b), rngs[b])
         _reset_counters(state, resetting)
         if state.uncertainty is not None:
             state.uncertainty.reset(urng, resetting)

@@ -26,6 +26,7 @@ from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.env import action_space, make_config
 from crowdgrid.envs.infos import episode_infos, step_infos, zero_infos
 from crowdgrid.envs.observation import dict_space, flat_observation, flat_space, unflatten_obs
+from crowdgrid.envs.plan import Samplers
 from crowdgrid.envs.state import obstacle_polygons, world_view
 
 __all__ = ["CrowdNavVectorEnv"]
@@ -42,6 +43,7 @@ class CrowdNavVectorEnv(VectorEnv):
         config: CrowdConfig | None = None,
         *,
         render_mode: str | None = None,
+        samplers: Samplers | None = None,
         **kwargs: Any,
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -58,7 +60,7 @@ class CrowdNavVectorEnv(VectorEnv):
         self.single_action_space = action_space(cfg, cfg.robot_v_pref)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._state = sim.make_state(cfg, self.num_envs)
+        self._state = sim.make_state(cfg, self.num_envs, samplers=samplers)
         self._rngs: list[np.random.Generator] | None = None
         self._uncertainty_rng: np.random.Generator | None = None
         self._autoreset = np.zeros(self.num_envs, bool)

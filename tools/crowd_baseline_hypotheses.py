@@ -54,8 +54,8 @@ class Variant:
     doc: str
     env: dict[str, Any] = field(default_factory=dict)
     respawn: Callable[..., np.ndarray] | None = None
-    """Replacement for :func:`crowdgrid.envs.scenarios.respawn` during the run (an env hypothesis tested
-    without editing ``envs/``), or None."""
+    """Replacement for :func:`crowdgrid.envs.scenarios.respawn` (the env's ``samplers=``; an env hypothesis
+    tested without editing ``envs/``), or None."""
 
 
 def goal_on_arrival(state, b: int, rng: np.random.Generator) -> np.ndarray:
@@ -205,19 +205,10 @@ def custom_variant(spec: str) -> Variant:
 
 def run_variant(variant: Variant, setting: str, seeds: list[int], episodes: int) -> dict[str, object]:
     """Run one variant; returns a table row."""
-    from crowdgrid.envs import scenarios
+    from crowdgrid.envs.plan import Samplers
 
-    original = scenarios.respawn
-    if variant.respawn is not None:
-        scenarios.respawn = variant.respawn
-    try:
-        return _run_variant(variant, setting, seeds, episodes)
-    finally:
-        scenarios.respawn = original
-
-
-def _run_variant(variant: Variant, setting: str, seeds: list[int], episodes: int) -> dict[str, object]:
-    env = make_crowd_env(ENV_IDS[setting], **variant.env)
+    samplers = None if variant.respawn is None else Samplers(respawn=variant.respawn)
+    env = make_crowd_env(ENV_IDS[setting], samplers=samplers, **variant.env)
     planner = variant.planner()
     outcomes, steps, paths, starts, ends, d_goal = [], [], [], [], [], []
     t0, c0 = time.perf_counter(), time.process_time()

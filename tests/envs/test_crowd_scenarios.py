@@ -222,3 +222,29 @@ def test_groups_reset_redraws_a_partition_that_does_not_fit():
     pos = state.position[0, : N + 1]
     gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - state.radius[0, :, None] - state.radius[0, None]
     assert (gap[~np.eye(N + 1, dtype=bool)] > 0).all()  # nobody overlaps after the redraw
+
+
+def test_injected_samplers_replace_the_scenario_rules():
+    """``samplers=`` swaps a rule without touching the module: a reset that fixes the robot goal and a goal
+    change that records its calls and changes nothing; the respawn stays the default."""
+    from crowdgrid.envs import crowd_nav_v0
+    from crowdgrid.envs.plan import Samplers
+
+    calls = []
+
+    def reset_env(state, b, rng):
+        sc.reset_env(state, b, rng)
+        state.goal[b, -1] = (1.5, -2.5)
+
+    def change_goals(state, b, rng):
+        calls.append((b, int(state.step_count[b])))
+
+    samplers = Samplers(reset_env=reset_env, change_goals=change_goals)
+    env = crowd_nav_v0.parallel_env(samplers=samplers, goal_change_interval=0.5)  # every 2 steps
+    env.reset(seed=3)
+    np.testing.assert_allclose(env.world_view().robot_goal, (1.5, -2.5), atol=1e-12)
+    for _ in range(4):
+        env.step({"robot_0": np.zeros(2)})
+    assert calls == [(0, 2), (0, 4)]
+    with pytest.raises(ValueError, match="samplers"):
+        crowd_nav_v0.parallel_env(samplers=(reset_env,))
