@@ -64,6 +64,19 @@ def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
     return polygon_edges(config.obstacles)
 
 
+def _circle_args(state: CrowdState, b: int) -> tuple:
+    """What the Numba circle-crossing samplers take after ``rng``: env ``b``'s human arrays (position,
+    velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing) and the config's spawn constants."""
+    cfg = state.config
+    return (
+        state.position[b], state.velocity[b], state.goal[b], state.radius[b], state.v_pref[b],
+        state.max_speed[b], state.neighbor_dist[b], state.rushing[b], float(cfg.human_radius_min),
+        float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
+        float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
+        float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+    )  # fmt: skip
+
+
 def _obstacles(state: CrowdState) -> tuple[np.ndarray, np.ndarray]:
     """The state's obstacle arrays (from its step plan)."""
     return state.plan.obstacle_edges, state.plan.obstacle_starts
@@ -462,15 +475,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             f"({_GROUP_RESETS} partitions tried)"
         )
     if cfg.layout == "circle":
-        ok = _circle_spawn_all(
-            numba_rng(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
-            state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
-            float(cfg.human_radius_min),
-            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
-            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
-            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            *_obstacles(state),
-        )  # fmt: skip
+        ok = _circle_spawn_all(numba_rng(rng), *_circle_args(state, b), *_obstacles(state))
         if not ok:
             raise ValueError(f"CrowdConfig.num_humans is too high to place people ({N} humans); lower it")
         return
@@ -569,15 +574,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
                 mask[members] = True
         return mask
     if cfg.layout == "circle":
-        _circle_respawn_env(
-            numba_rng(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
-            state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
-            float(cfg.human_radius_min),
-            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
-            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
-            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            mask, *_obstacles(state),
-        )  # fmt: skip
+        _circle_respawn_env(numba_rng(rng), *_circle_args(state, b), mask, *_obstacles(state))
         return mask
     arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)
     for h in arrived:
