@@ -2,8 +2,13 @@
 
 :func:`crowdgrid.envs.sim.make_state` builds the plan with :func:`build_plan` and stores it on the state
 (``state.plan``), so a step reads plain attributes instead of config properties, and no module-level cache
-keyed by a config is needed. The plan is a frozen dataclass of scalars and numpy arrays (picklable, copied
-by ``deepcopy`` with the state).
+keyed by a config is needed. The plan is a frozen dataclass of scalars, numpy arrays and the scenario
+samplers (picklable with the default samplers, copied by ``deepcopy`` with the state). Its scalars also travel
+as one :data:`STEP_CONSTS` record (``plan.consts``), the ``consts`` argument of the Numba kernels in
+:mod:`crowdgrid.envs.step_kernels`.
+
+The scenario samplers (:class:`Samplers`: reset placement, goal changes, respawns) are an argument too, so a
+study can swap one rule (``parallel_env(samplers=Samplers(respawn=my_rule))``) without patching a module.
 
 Two choices of how the step runs (not what it computes: every combination gives bit-identical results) are
 arguments of :func:`build_plan`:
