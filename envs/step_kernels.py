@@ -5,6 +5,12 @@ cost combine, the ITR probe) and the fused kernels built from them for the commo
 :func:`step_orca_advance` (steps 2–5 in one call), :func:`cost_finish` and :func:`sense_cost_fill` (step 7
 and the flat observation in one call). Each fused kernel calls the readable kernels in the same order, so both
 paths give bit-identical results (``tests/golden``'s parity test runs every golden case both ways).
+
+Arguments come in groups: the step's scalars as one ``consts`` record (``StepPlan.consts``,
+:data:`crowdgrid.envs.plan.STEP_CONSTS`) and related arrays as plain tuples unpacked at the top of each kernel
+(``attrs`` of the agents, ``counters``, ``outs``, ``sums``, ``obstacles``, the pipeline's ``cv`` arguments).
+Plain tuples and record arrays cost Numba's dispatcher no more than separate arguments; NamedTuples of arrays
+measured about twice the dispatch time, which the per-step call count makes visible.
 """
 
 from __future__ import annotations
