@@ -524,8 +524,8 @@ def step(
     outs = (reward, event, terminated, truncated, d_min, goal_change, respawn_check)
     if plan.steps_fused:  # 2.-5. in one Numba call
         n_check = step_orca_advance(
-            position, state.velocity, agent_attributes(state), plan.orca_args, plan.consts, action,
-            (state.step_count, state.potential, state.path_length), stepping, outs, plan.obstacles,
+            position, state.velocity, *agent_attributes(state), *plan.orca_args, plan.consts, action,
+            state.step_count, state.potential, state.path_length, stepping, *outs, *plan.obstacles,
         )  # fmt: skip
     else:
         n_check = _velocities_and_advance(state, plan, action, stepping, human_actions, outs)
@@ -535,10 +535,12 @@ def step(
         pipe = state.uncertainty
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
+        memory, gammas, uniforms, cv_consts = pipe.cv_args(urng)
         sense_cost_fill(
-            position, state.radius, state.visible, pipe.cv_args(urng), plan.consts, reward, terminated,
-            truncated, (state.episode_return, state.episode_cost), (cost, cost_current, cost_predicted, done),
-            (state.velocity, state.goal, state.v_pref), plan.no_obs if obs_out is None else obs_out,
+            position, state.radius, state.visible, *memory, gammas, uniforms, cv_consts, plan.consts, reward,
+            terminated, truncated, state.episode_return, state.episode_cost, cost, cost_current,
+            cost_predicted, done, state.velocity, state.goal, state.v_pref,
+            plan.no_obs if obs_out is None else obs_out,
         )  # fmt: skip
         state.predictions = pipe.predictions
         state.conformal_radius = pipe.radius

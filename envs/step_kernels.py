@@ -8,9 +8,12 @@ paths give bit-identical results (``tests/golden``'s parity test runs every gold
 
 Arguments come in groups: the step's scalars as one ``consts`` record (``StepPlan.consts``,
 :data:`crowdgrid.envs.plan.STEP_CONSTS`) and related arrays as plain tuples unpacked at the top of each kernel
-(``attrs`` of the agents, ``counters``, ``outs``, ``sums``, ``obstacles``, the pipeline's ``cv`` arguments).
-Plain tuples and record arrays cost Numba's dispatcher no more than separate arguments; NamedTuples of arrays
-measured about twice the dispatch time, which the per-step call count makes visible.
+(``attrs`` of the agents, ``counters``, ``outs``, ``sums``, ``obstacles``, the pipeline's ``memory``).
+Between jitted functions a tuple costs nothing; at the Python boundary Numba dispatches a tuple of arrays
+about 1.5–2× as slowly as the same arrays passed one by one (a NamedTuple slower still), while a record array
+costs what one array does. So the two kernels Python calls on every step of the common case,
+:func:`step_orca_advance` and :func:`sense_cost_fill`, take their arrays one by one plus the ``consts``
+record, and form the groups inside.
 """
 
 from __future__ import annotations
@@ -102,13 +105,32 @@ def rollout_orca(position, velocity, attrs, orca, consts, out):  # pragma: no co
 
 
 @njit(cache=True)
-def step_orca_advance(
-    position, velocity, attrs, orca, consts, robot_action, counters, stepping, outs, obstacles
-):  # pragma: no cover
+def step_orca_advance(position, velocity, goal, v_pref, rushing, radius, max_speed, neighbor_dist,
+                      max_neighbors, compute, perceived, group, params, geometry, links, tree, consts,
+                      robot_action, step_count, potential, path_length, stepping, reward, event, terminated,
+                      truncated, d_min, goal_change, respawn_check, obstacle_edges,
+                      obstacle_starts):  # pragma: no cover  # fmt: skip
     """Steps 2–5 in one dispatch: :func:`orca_velocities` then :func:`advance` (same results as the two
-    calls; used when no human is API-driven). Returns ``n_check``."""
+    calls; used when no human is API-driven). Returns ``n_check``. An entry point called from Python every
+    step, so its arrays are separate arguments (Numba dispatches a tuple of arrays about twice as slowly as
+    the same arrays one by one); the groups are formed here for the helpers."""
+    attrs = (
+        goal,
+        v_pref,
+        rushing,
+        radius,
+        max_speed,
+        neighbor_dist,
+        max_neighbors,
+        compute,
+        perceived,
+        group,
+    )
     new_velocity = np.empty_like(position)
-    orca_velocities(position, velocity, attrs, orca, consts, new_velocity)
+    orca_velocities(position, velocity, attrs, (params, geometry, links, tree), consts, new_velocity)
+    counters = (step_count, potential, path_length)
+    outs = (reward, event, terminated, truncated, d_min, goal_change, respawn_check)
+    obstacles = (obstacle_edges, obstacle_starts)
     return advance(
         position, velocity, new_velocity, robot_action, attrs, counters, stepping, consts, outs, obstacles
     )
@@ -136,23 +158,27 @@ def cost_finish(
 
 
 @njit(cache=True)
-def sense_cost_fill(
-    position, radius, visible, cv, consts, reward, terminated, truncated, sums, outs, shown, obs
-):  # pragma: no cover
+def sense_cost_fill(position, radius, visible, history, history_mask, past_predictions, past_radius,
+                    past_valid, delta, weights, index, predictions, prediction_valid, conformal_radius,
+                    scores, score_valid, covered, gammas, uniforms, cv_consts, consts, reward, terminated,
+                    truncated, episode_return, episode_cost, cost, cost_current, cost_predicted, done,
+                    velocity, goal, v_pref, obs):  # pragma: no cover  # fmt: skip
     """Step 7 of the common case in one dispatch: :func:`visibility`, the uncertainty pipeline's CV step
-    (``observe_cv_fused``; ``cv`` = ``UncertaintyPipeline.cv_args``), :func:`cost_finish` and, when ``obs``
-    has B rows, the flat observation (``observation.fill_observation`` of ``shown`` = (velocity, goal,
-    v_pref)). Same results as the calls one by one."""
-    memory, gammas, uniforms, cv_consts = cv
+    (``observe_cv_fused``; the pipeline's arrays in :meth:`UncertaintyState.arrays` order, then
+    ``UncertaintyPipeline.cv_args``' gammas, uniforms and consts), :func:`cost_finish` and, when ``obs`` has
+    B rows, the flat observation (``observation.fill_observation``). Same results as the calls one by one.
+    An entry point called from Python every step: separate array arguments, as :func:`step_orca_advance`."""
+    memory = (history, history_mask, past_predictions, past_radius, past_valid, delta, weights, index,
+              predictions, prediction_valid, conformal_radius, scores, score_valid, covered)  # fmt: skip
     c = consts[0]
     visibility(position, radius, c.sensor_range, visible)
     humans = np.ascontiguousarray(position[:, :-1])
     observe_cv_fused(humans, visible, memory, gammas, uniforms, cv_consts)
-    predictions, prediction_valid, conformal_radius = memory[8], memory[9], memory[10]
     sensed = (visible, predictions, conformal_radius, prediction_valid)
+    sums = (episode_return, episode_cost)
+    outs = (cost, cost_current, cost_predicted, done)
     cost_finish(position, radius, sensed, consts, reward, terminated, truncated, sums, outs)
     if obs.shape[0] == position.shape[0]:
-        velocity, goal, v_pref = shown
         fill_observation(position, velocity, goal, radius, v_pref, visible, predictions, prediction_valid,
                          conformal_radius, c.n_obs, c.pad, obs)  # fmt: skip
 
