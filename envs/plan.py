@@ -2,8 +2,13 @@
 
 :func:`crowdgrid.envs.sim.make_state` builds the plan with :func:`build_plan` and stores it on the state
 (``state.plan``), so a step reads plain attributes instead of config properties, and no module-level cache
-keyed by a config is needed. The plan is a frozen dataclass of scalars and numpy arrays (picklable, copied
-by ``deepcopy`` with the state).
+keyed by a config is needed. The plan is a frozen dataclass of scalars, numpy arrays and the scenario
+samplers (picklable with the default samplers, copied by ``deepcopy`` with the state). Its scalars also travel
+as one :data:`STEP_CONSTS` record (``plan.consts``), the ``consts`` argument of the Numba kernels in
+:mod:`crowdgrid.envs.step_kernels`.
+
+The scenario samplers (:class:`Samplers`: reset placement, goal changes, respawns) are an argument too, so a
+study can swap one rule (``parallel_env(samplers=Samplers(respawn=my_rule))``) without patching a module.
 
 Two choices of how the step runs (not what it computes: every combination gives bit-identical results) are
 arguments of :func:`build_plan`:
@@ -19,15 +24,56 @@ arguments of :func:`build_plan`:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from crowdgrid.agents.orca import orca_params, prepare_obstacles
+from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays
 
-__all__ = ["StepPlan", "build_plan"]
+__all__ = ["STEP_CONSTS", "Samplers", "StepPlan", "build_plan"]
+
+
+class Samplers(NamedTuple):
+    """The scenario samplers a step calls, each ``(state, b, rng)`` on env ``b`` with that env's generator:
+    ``reset_env`` places everyone for a new episode, ``change_goals`` draws the periodic goal changes, and
+    ``respawn`` re-creates the humans that arrived, returning the (N,) bool mask of those re-created.
+    Defaults: :mod:`crowdgrid.envs.scenarios`. Pass others to ``sim.make_state`` or the envs'
+    ``samplers=`` to test a different scenario rule without editing the package."""
+
+    reset_env: Callable[[Any, int, Any], None] = scenarios.reset_env
+    change_goals: Callable[[Any, int, Any], None] = scenarios.change_goals
+    respawn: Callable[[Any, int, Any], Any] = scenarios.respawn
+
+
+STEP_CONSTS = np.dtype(
+    [
+        ("cap", np.float64),  # preferred-speed cap [m/s] (<= 0: none)
+        ("rushing_speed", np.float64),  # [m/s]
+        ("dt", np.float64),  # [s]
+        ("max_steps", np.int64),
+        ("danger_distance", np.float64),  # [m]
+        ("potential_factor", np.float64),
+        ("collision_penalty", np.float64),
+        ("success_reward", np.float64),
+        ("crowdnavpp", np.bool_),  # reward == "crowdnavpp"
+        ("discomfort", np.float64),
+        ("period", np.int64),  # goal-change period [steps]
+        ("groups", np.bool_),
+        ("sensor_range", np.float64),  # [m]
+        ("cost_steps", np.int64),  # predicted steps in the cost
+        ("cost_comfort", np.float64),  # [m]
+        ("cost_scale", np.float64),  # cost factor · dt
+        ("n_obs", np.int64),  # N_o, humans in the observation
+        ("pad", np.float64),  # observation padding value
+    ]
+)
+"""Record of the step's scalar constants, the ``consts`` argument of the :mod:`crowdgrid.envs.step_kernels`
+kernels (one array argument instead of eighteen scalars: Numba unboxes an array as cheaply as a scalar)."""
 
 
 @dataclass(slots=True, frozen=True)
@@ -65,6 +111,13 @@ class StepPlan:
     n_obs: int  # N_o, humans in the observation
     pad: float  # observation padding value
     no_obs: np.ndarray  # (0, flat_size) float32: "no observation requested" for the fused tail kernel
+    consts: np.ndarray  # (1,) STEP_CONSTS: the scalars above, for the kernels
+    samplers: Samplers  # the scenario samplers the step calls
+
+    @property
+    def obstacles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(``obstacle_edges``, ``obstacle_starts``), the kernels' obstacle argument."""
+        return self.obstacle_edges, self.obstacle_starts
 
 
 def _orca_args(config: CrowdConfig) -> tuple:
@@ -80,15 +133,20 @@ def _orca_args(config: CrowdConfig) -> tuple:
     return (params, *prepare_obstacles(polygons).arrays())
 
 
-def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool = False) -> StepPlan:
-    """The :class:`StepPlan` of ``config`` (see the module docstring for ``fused`` and ``orca_parallel``)."""
+def build_plan(
+    config: CrowdConfig, *, fused: bool = True, orca_parallel: bool = False, samplers: Samplers | None = None
+) -> StepPlan:
+    """The :class:`StepPlan` of ``config`` (see the module docstring for ``fused`` and ``orca_parallel``;
+    ``samplers``: :class:`Samplers`, default the scenario module's)."""
+    if samplers is not None and not isinstance(samplers, Samplers):
+        raise ValueError(f"samplers must be a crowdgrid.envs.plan.Samplers, got {type(samplers).__name__}")
     cap = config.human_pref_speed_cap
     is_orca = config.human_model == "orca"
     orca = is_orca and not config.groups
     cv_fast = config.predictor == "cv" and config.obs_steps > 0
     need_truth = bool(config.metrics or config.predictor == "truth")
     edges, starts = obstacle_arrays(config)
-    return StepPlan(
+    values = dict(
         fused=bool(fused),
         orca_parallel=bool(orca_parallel),
         orca=orca,
@@ -115,9 +173,17 @@ def build_plan(config: CrowdConfig, *, fused: bool = True, orca_parallel: bool =
         cost_steps=min(config.cost_predicted_steps, config.obs_steps),
         cost_comfort=float(config.cost_comfort),
         cost_scale=float(config.cost_factor) * float(config.dt),
-        obstacle_edges=edges,
-        obstacle_starts=starts,
         n_obs=int(config.max_observed_humans),
         pad=float(config.padding_value),
+    )
+    consts = np.zeros(1, STEP_CONSTS)
+    for name in STEP_CONSTS.names:
+        consts[name] = values[name]
+    return StepPlan(
+        **values,
+        obstacle_edges=edges,
+        obstacle_starts=starts,
         no_obs=np.empty((0, config.flat_size), np.float32),
+        consts=consts,
+        samplers=Samplers() if samplers is None else samplers,
     )

@@ -1,4 +1,4 @@
-"""Spawn, goal-change and respawn samplers of the crowd scenarios (``shared/spec/crowd.md`` §1, §6.3, §6.4).
+"""Spawn, goal-change and respawn samplers of the crowd scenarios (circle crossing, square crossing, groups).
 
 Every function works on one env ``b`` of a :class:`~crowdgrid.envs.state.CrowdState` and draws from that
 env's own ``np.random.Generator``, so a batch of B envs reproduces B single envs seeded alike.
@@ -17,15 +17,16 @@ episode (respawn, goal change) the last draw is kept so a step never fails.
 
 from __future__ import annotations
 
-import ctypes
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import overload
+from numba import njit
 
 from crowdgrid.agents.geometry import nearest_on_polygon, polygon_edges
 from crowdgrid.agents.groups import GROUP_SPEED_FACTOR, formation_offsets, group_speed, partition_groups
+from crowdgrid.agents.rng import numba_rng
+from crowdgrid.agents.rng import random as _random
+from crowdgrid.agents.rng import uniform as _uniform
 from crowdgrid.envs.config import DENSE_HALF_WIDTH, CrowdConfig
 from crowdgrid.envs.state import CrowdState
 
@@ -47,95 +48,7 @@ OBSTACLE_LAYOUTS: dict[str, tuple[tuple[tuple[float, float], ...], ...]] = {
 }
 """Example obstacle sets for ``CrowdConfig.obstacles`` (CCW polygons [m])."""
 
-# ----------------------------------------------------------------------------------------------------------
-# Draws inside Numba without passing a Generator: passing one costs ~7.5 µs per call (Numba boxes its
-# bit generator through ctypes), more than the sampler itself. For numpy's PCG64 the samplers get instead a
-# (4,) uint64 view of the generator's own state [state_lo, state_hi, inc_lo, inc_hi] and step PCG64 (XSL-RR,
-# numpy's multiplier) in place: the same doubles as ``Generator.random`` / ``uniform``, and the Generator's
-# stream continues exactly where the sampler left it. Other bit generators keep the Generator path.
-_PCG_MULT_HI = np.uint64(2549297995355413924)
-_PCG_MULT_LO = np.uint64(4865540595714422341)
-
-
-@njit(cache=True)
-def _mulhi64(a, b):  # pragma: no cover
-    """High 64 bits of the 128-bit product a·b (uint64)."""
-    m32 = np.uint64(0xFFFFFFFF)
-    s32 = np.uint64(32)
-    a_lo, a_hi = a & m32, a >> s32
-    b_lo, b_hi = b & m32, b >> s32
-    p0, p1, p2, p3 = a_lo * b_lo, a_lo * b_hi, a_hi * b_lo, a_hi * b_hi
-    mid = (p0 >> s32) + (p1 & m32) + (p2 & m32)
-    return p3 + (p1 >> s32) + (p2 >> s32) + (mid >> s32)
-
-
-@njit(cache=True)
-def _pcg64_next_double(rs):  # pragma: no cover
-    """numpy's ``PCG64`` next_double on the state view ``rs``: s ← s·M + inc (mod 2^128), XSL-RR output."""
-    s_lo, s_hi = rs[0], rs[1]
-    lo = s_lo * _PCG_MULT_LO
-    hi = _mulhi64(s_lo, _PCG_MULT_LO) + s_lo * _PCG_MULT_HI + s_hi * _PCG_MULT_LO
-    new_lo = lo + rs[2]
-    new_hi = hi + rs[3] + (np.uint64(1) if new_lo < lo else np.uint64(0))
-    rs[0] = new_lo
-    rs[1] = new_hi
-    v = new_hi ^ new_lo
-    rot = new_hi >> np.uint64(58)
-    out = (v >> rot) | (v << ((np.uint64(64) - rot) & np.uint64(63)))
-    return np.float64(out >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
-def _random(g):  # pragma: no cover - replaced by the overload inside Numba
-    raise NotImplementedError
-
-
-def _uniform(g, lo, hi):  # pragma: no cover - replaced by the overload inside Numba
-    raise NotImplementedError
-
-
-@overload(_random)
-def _random_impl(g):
-    if isinstance(g, types.Array):
-        return lambda g: _pcg64_next_double(g)
-    return lambda g: g.random()
-
-
-@overload(_uniform)
-def _uniform_impl(g, lo, hi):
-    if isinstance(g, types.Array):  # numba's Generator.uniform: lo + (hi - lo)·next_double
-        return lambda g, lo, hi: lo + (hi - lo) * _pcg64_next_double(g)
-    return lambda g, lo, hi: g.uniform(lo, hi)
-
-
-_RNG_VIEWS: dict[int, tuple[np.random.Generator, object]] = {}
-
-
-def rng_arg(rng: np.random.Generator):
-    """What the Numba samplers take for ``rng``: the PCG64 state view (cached; it keeps ``rng`` alive so the
-    id is never reused), or ``rng`` itself for other bit generators or an unexpected memory layout."""
-    entry = _RNG_VIEWS.get(id(rng))
-    if entry is not None and entry[0] is rng:
-        return entry[1]
-    view = rng
-    bg = getattr(rng, "bit_generator", None)
-    if type(bg) is np.random.PCG64:
-        try:
-            ptr = ctypes.c_void_p.from_address(bg.ctypes.state_address).value  # pcg64_state.pcg_state
-            cand = np.ctypeslib.as_array((ctypes.c_uint64 * 4).from_address(ptr))
-            st = bg.state["state"]
-            if (
-                int(cand[0]) | (int(cand[1]) << 64) == st["state"]
-                and int(cand[2]) | (int(cand[3]) << 64) == (st["inc"])
-            ):
-                view = cand
-        except (AttributeError, TypeError, ValueError, KeyError):  # pragma: no cover
-            view = rng
-    if len(_RNG_VIEWS) > 4096:
-        _RNG_VIEWS.clear()
-    _RNG_VIEWS[id(rng)] = (rng, view)
-    return view
-
-
+# Draws inside Numba go through crowdgrid.agents.rng: the in-place PCG64 view of each env's Generator.
 _NO_EDGES = np.zeros((0, 4))
 _NO_STARTS = np.zeros(1, np.int64)
 
@@ -149,6 +62,19 @@ def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
     if not config.obstacles:
         return _NO_EDGES, _NO_STARTS
     return polygon_edges(config.obstacles)
+
+
+def _circle_args(state: CrowdState, b: int) -> tuple:
+    """What the Numba circle-crossing samplers take after ``rng``: env ``b``'s human arrays (position,
+    velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing) and the config's spawn constants."""
+    cfg = state.config
+    return (
+        state.position[b], state.velocity[b], state.goal[b], state.radius[b], state.v_pref[b],
+        state.max_speed[b], state.neighbor_dist[b], state.rushing[b], float(cfg.human_radius_min),
+        float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
+        float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
+        float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+    )  # fmt: skip
 
 
 def _obstacles(state: CrowdState) -> tuple[np.ndarray, np.ndarray]:
@@ -377,41 +303,38 @@ def _circle_point(cfg: CrowdConfig, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+def _square_point(
+    state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray, points: np.ndarray, side
+) -> bool:
+    """Draw ``points[b, h]`` (a start or a goal) uniformly on one half of the square: x on the side
+    ``side`` (±1.0; ``None``: a fair coin each try), clear of the placed humans' ``points`` and the obstacles.
+    False if no try fitted (the last draw is kept)."""
     cfg = state.config
     half = 0.5 * cfg.square_width
     others = _others(state, b, np.array([h]), placed)
     md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
     ok = False
     for _ in range(_MAX_TRIES):
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        start = np.array([side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(start, state.position[b, others], md) and _free(
-            state, start, state.radius[b, h] + cfg.spawn_clearance
+        s = side if side is not None else (1.0 if rng.random() < 0.5 else -1.0)
+        point = np.array([s * rng.uniform(0.0, half), rng.uniform(-half, half)])
+        if _clear(point, points[b, others], md) and _free(
+            state, point, state.radius[b, h] + cfg.spawn_clearance
         ):
             ok = True
             break
-    state.position[b, h] = start
+    points[b, h] = point
     return ok
+
+
+def _square_start(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
+    """Start on a random side."""
+    return _square_point(state, b, h, rng, placed, state.position, None)
 
 
 def _square_goal(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
     """Goal on the side opposite the human's current x (its start side)."""
-    cfg = state.config
-    half = 0.5 * cfg.square_width
-    side = 1.0 if state.position[b, h, 0] >= 0.0 else -1.0
-    others = _others(state, b, np.array([h]), placed)
-    md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance
-    ok = False
-    for _ in range(_MAX_TRIES):
-        goal = np.array([-side * rng.uniform(0.0, half), rng.uniform(-half, half)])
-        if _clear(goal, state.goal[b, others], md) and _free(
-            state, goal, state.radius[b, h] + cfg.spawn_clearance
-        ):
-            ok = True
-            break
-    state.goal[b, h] = goal
-    return ok
+    side = -1.0 if state.position[b, h, 0] >= 0.0 else 1.0
+    return _square_point(state, b, h, rng, placed, state.goal, side)
 
 
 def _dense_point(state: CrowdState, b: int, h: int, rng: np.random.Generator, placed: np.ndarray) -> bool:
@@ -500,7 +423,7 @@ def _reset_robot(state: CrowdState, b: int, rng: np.random.Generator) -> None:
     a = float(cfg.arena_half_width)
     edges, starts = _obstacles(state)
     ok = _robot_start_goal(
-        rng_arg(rng), a, float(cfg.robot_min_start_goal), float(room), edges, starts, _MAX_TRIES,
+        numba_rng(rng), a, float(cfg.robot_min_start_goal), float(room), edges, starts, _MAX_TRIES,
         state.position[b, N], state.goal[b, N],
     )  # fmt: skip
     if not ok:
@@ -552,15 +475,7 @@ def reset_env(state: CrowdState, b: int, rng: np.random.Generator) -> None:
             f"({_GROUP_RESETS} partitions tried)"
         )
     if cfg.layout == "circle":
-        ok = _circle_spawn_all(
-            rng_arg(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
-            state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
-            float(cfg.human_radius_min),
-            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
-            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
-            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            *_obstacles(state),
-        )  # fmt: skip
+        ok = _circle_spawn_all(numba_rng(rng), *_circle_args(state, b), *_obstacles(state))
         if not ok:
             raise ValueError(f"CrowdConfig.num_humans is too high to place people ({N} humans); lower it")
         return
@@ -605,7 +520,7 @@ def change_goals(state: CrowdState, b: int, rng: np.random.Generator) -> None:
         return
     if cfg.layout == "circle":
         _circle_goal_change_env(
-            rng_arg(rng), state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
+            numba_rng(rng), state.position[b], state.goal[b], state.radius[b], state.v_pref[b],
             float(cfg.goal_change_prob), float(cfg.goal_change_noise), float(cfg.circle_radius),
             float(cfg.spawn_clearance), _MAX_TRIES, *_obstacles(state),
         )  # fmt: skip
@@ -659,15 +574,7 @@ def respawn(state: CrowdState, b: int, rng: np.random.Generator) -> np.ndarray:
                 mask[members] = True
         return mask
     if cfg.layout == "circle":
-        _circle_respawn_env(
-            rng_arg(rng), state.position[b], state.velocity[b], state.goal[b], state.radius[b],
-            state.v_pref[b], state.max_speed[b], state.neighbor_dist[b], state.rushing[b],
-            float(cfg.human_radius_min),
-            float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
-            float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
-            float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
-            mask, *_obstacles(state),
-        )  # fmt: skip
+        _circle_respawn_env(numba_rng(rng), *_circle_args(state, b), mask, *_obstacles(state))
         return mask
     arrived = np.flatnonzero(np.sum((goal - pos) ** 2, axis=1) < state.radius[b, :N] ** 2)
     for h in arrived:
