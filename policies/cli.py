@@ -1,4 +1,5 @@
-"""The ``crowdgrid`` command line: ``train``, ``evaluate``, ``render``, ``sweep``, ``train-predictor``.
+"""The ``crowdgrid`` command line: ``train``, ``evaluate``, ``render``, ``sweep``, ``ablate``,
+``train-predictor``.
 
 Every command follows one rule. Bad input (unknown env ID or preset, an env field out of its range, a
 missing checkpoint, an unwritable output folder, a Ray address with no cluster behind it, a missing extra)
@@ -158,6 +159,19 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--num-cpus", type=_positive_int, default=None)
     s.add_argument("--max-concurrent", type=_positive_int, default=1)
 
+    a = sub.add_parser("ablate", help="grid-world ablation (default: the p_h/p_o study): Tune, CIs, plots")
+    a.add_argument("env_id")
+    a.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2", help="a grid axis")
+    a.add_argument("--algo", choices=("ppo", "ppo-lag"), default="ppo")
+    a.add_argument("--preset", default="grid-v3")
+    a.add_argument("--seeds", type=_positive_int, default=3, help="training seeds 0..N-1 per setting")
+    a.add_argument("--stop-timesteps", type=_positive_int, default=None, help="env steps per trial")
+    a.add_argument("--eval-episodes", type=_positive_int, default=200, help="greedy episodes per trial")
+    a.add_argument("--output", required=True, help="study folder (rerun the same command to resume)")
+    a.add_argument("--address", default=None)
+    a.add_argument("--num-cpus", type=_positive_int, default=None)
+    a.add_argument("--max-concurrent", type=_non_negative_int, default=0, help="0: as many as CPUs")
+
     sub.add_parser(
         "train-predictor", help="train the learned trajectory predictor (crowd env)", add_help=False
     )
@@ -294,6 +308,10 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         if args.output:
             print(f"wrote {write_results(results, args.output)}")
         return 0
+    if args.command == "ablate":
+        from crowdgrid.policies.ablate import run_command
+
+        return run_command(args)
     if args.command == "sweep":
         from crowdgrid.policies.presets import get_preset
         from crowdgrid.policies.sweep import apply_overrides, parse_grid, sweep, sweep_table
