@@ -21,7 +21,8 @@ Outputs in ``DIR``:
   seeds, reward left and illegal moves right as in the paper; one row with the full range, one with
   outliers ignored in the chart scaling (Tukey's fences, 1.5 IQR), per obstacle value when it varies.
 * ``study.json`` (what was asked), ``runs/<setting>-seed<S>/`` (each trial's run folder: ``run.json``,
-  ``preset.yaml``, ``metrics.csv``, ``checkpoints/``, ``evaluation.csv`` with one row per episode) and
+  ``preset.yaml``, ``metrics.csv``, ``checkpoints/``, ``evaluation.csv`` with one row per episode,
+  ``trial.json`` naming the Ray node and process that ran it) and
   ``tune/`` (Tune's experiment state).
 
 **Resume.** Running the same command again with the same ``DIR`` restores the experiment with
@@ -332,11 +333,30 @@ def _trial(config: dict[str, Any]) -> None:
         res = train(None, resume=run_dir, **common)
     else:
         res = train(base["env_id"], algo, preset, seed=seed, output=run_dir, overwrite=True, **common)
+    import resource
+    import socket
+    import time
+
+    import ray
+
+    t0 = time.perf_counter()
     policy = ModulePolicy.from_checkpoint(res.checkpoint)
     seeds = range(EVAL_SEED0, EVAL_SEED0 + int(base["eval_episodes"]))
     ev = evaluate_policy(base["env_id"], policy, env_config=preset.env_config, reset_seeds=seeds)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    record = {
+        "node_id": ray.get_runtime_context().get_node_id(),
+        "hostname": socket.gethostname(),
+        "pid": os.getpid(),
+        "setting": setting,
+        "seed": seed,
+        "train_wall_s": res.wall_s,
+        "eval_wall_s": time.perf_counter() - t0,
+        "process_cpu_s": usage.ru_utime + usage.ru_stime,  # the trial's process, start-up included
+    }
+    _write_text(run_dir / "trial.json", json.dumps(record) + "\n")
     _write_csv(
-        run_dir / "evaluation.csv", [{k: r.get(k, math.nan) for k in EVAL_COLUMNS} for r in ev.records]
+        run_dir / "evaluation.csv", [{k: float(r.get(k, math.nan)) for k in EVAL_COLUMNS} for r in ev.records]
     )
     summary = {f"eval_{k}": float(v.mean) for k, v in ev.summary.items() if math.isfinite(v.mean)}
     tune.report({**last, **summary, "evaluated": 1})
@@ -397,8 +417,9 @@ def _progress_callback(total: int) -> Any:
     class Progress(tune.Callback):
         """One line per finished or failed trial (no state besides ``total``: the callback is pickled)."""
 
-        def _count(self, trials: list[Any]) -> int:
-            return sum(t.status in ("TERMINATED", "ERROR") for t in trials)
+        def _count(self, trials: list[Any], trial: Any) -> int:
+            """Trials finished so far, this one included (its status is set after the callback)."""
+            return 1 + sum(t.status in ("TERMINATED", "ERROR") for t in trials if t is not trial)
 
         def _label(self, trial: Any) -> str:
             t = trial.config.get("trial", {})
@@ -408,7 +429,8 @@ def _progress_callback(total: int) -> Any:
             r = trial.last_result or {}
             nan = math.nan
             print(
-                f"[{self._count(trials)}/{total}] {self._label(trial)}: {int(r.get('timesteps', 0)):,} steps "
+                f"[{self._count(trials, trial)}/{total}] {self._label(trial)}: "
+                f"{int(r.get('timesteps', 0)):,} steps "
                 f"in {r.get('time_total_s', nan):.0f} s; greedy eval success "
                 f"{r.get('eval_success', nan):.3f}, "
                 f"illegal {r.get('eval_illegal_per_episode', nan):.3f} / episode, "
@@ -421,8 +443,8 @@ def _progress_callback(total: int) -> Any:
                 error = trial.get_error()
             except Exception:  # the error file could not be read: say so, the trial still counts
                 error = None
-            print(f"[{self._count(trials)}/{total}] {self._label(trial)}: FAILED: {_first_error_line(error)}",
-                  flush=True)  # fmt: skip
+            done = self._count(trials, trial)
+            print(f"[{done}/{total}] {self._label(trial)}: FAILED: {_first_error_line(error)}", flush=True)
 
     return Progress()
 
