@@ -328,6 +328,16 @@ def _trial(config: dict[str, Any]) -> None:
         last.update({k: v for k, v in row.items() if math.isfinite(v)})
         tune.report(dict(last))
 
+    if (run_dir / "trial.json").is_file() and (run_dir / "evaluation.csv").is_file():
+        # finished before the driver was stopped (Tune had not recorded it yet): report, do not redo
+        from crowdgrid.policies.evaluate import summarize_grid
+
+        episodes = _read_csv(run_dir / "evaluation.csv")
+        metrics = _read_csv(run_dir / "metrics.csv") if (run_dir / "metrics.csv").is_file() else [{}]
+        summary = {f"eval_{k}": float(v.mean) for k, v in summarize_grid(episodes).items()}
+        final = {k: v for k, v in (metrics[-1] if metrics else {}).items() if math.isfinite(v)}
+        tune.report({**final, **{k: v for k, v in summary.items() if math.isfinite(v)}, "evaluated": 1})
+        return
     common = dict(stop_timesteps=base["stop_timesteps"], progress=None, on_iteration=report)
     if (run_dir / "run.json").is_file():  # a rerun trial: continue from the run's newest checkpoint
         res = train(None, resume=run_dir, **common)
@@ -353,11 +363,11 @@ def _trial(config: dict[str, Any]) -> None:
         "train_wall_s": res.wall_s,
         "eval_wall_s": time.perf_counter() - t0,
         "process_cpu_s": usage.ru_utime + usage.ru_stime,  # the trial's process, start-up included
-    }
-    _write_text(run_dir / "trial.json", json.dumps(record) + "\n")
+    }  # written last: marks the trial as complete
     _write_csv(
         run_dir / "evaluation.csv", [{k: float(r.get(k, math.nan)) for k in EVAL_COLUMNS} for r in ev.records]
     )
+    _write_text(run_dir / "trial.json", json.dumps(record) + "\n")
     summary = {f"eval_{k}": float(v.mean) for k, v in ev.summary.items() if math.isfinite(v.mean)}
     tune.report({**last, **summary, "evaluated": 1})
 
