@@ -205,3 +205,16 @@ def test_calibrated_policy_on_the_real_env_connects():
     for row in res.values():
         assert row["episodes"] == 50 and row["success"].mean >= 0.8
         assert 0.0 <= row["spl"].mean <= 1.0 and row["success<=20"].mean <= row["success"].mean
+
+
+def test_example_script_runs_at_a_tiny_size(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "grid_calibrated_sets.py"
+    spec = importlib.util.spec_from_file_location("grid_calibrated_sets", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(module.Args(p_h=(0.3,), alphas=(0.1,), sizes=(30,), held_out=30, episodes=5))
+    out = capsys.readouterr().out
+    assert "| 30 | 0.1 |" in out and "tree search, calibrated" in out
