@@ -49,6 +49,7 @@ nav:
       - Crowd env: guide/crowd.md
       - Prediction, conformal, cost: guide/uncertainty.md
       - Training with RLlib: guide/training.md
+      - Ablations and calibrated sets: guide/ablation.md
       - Crowd policy: guide/crowd_policy.md
   - API reference: api.md
   - Results:

@@ -176,8 +176,10 @@ def test_tiny_ablation_end_to_end(ray_session, tmp_path, capsys):
 
 
 @pytest.mark.rllib
-def test_failed_trials_are_quoted_by_their_first_error_line(ray_session, tmp_path):
+def test_failed_trials_are_quoted_by_their_first_error_line(ray_session, tmp_path, monkeypatch):
     from ray import tune
+
+    monkeypatch.delenv("TUNE_RESULT_DIR", raising=False)  # Tune warns about it (storage_path is used)
 
     def boom(config):
         if config["trial"]["seed"] == 1:
