@@ -56,6 +56,7 @@ nav:
       - results/index.md
       - Grid world throughput: results/gridworld-throughput.md
       - Grid-world training: results/grid-training.md
+      - Grid-world ablation and calibrated sets: results/grid-ablation.md
       - Crowd baselines and throughput: results/crowd-baselines-throughput.md
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
