@@ -46,6 +46,10 @@ def _cases():
         pytest.param(
             ["sweep", GRID, "--param", "p_h=0,1", "--address", "auto"], "--address", id="sweep-address"
         ),
+        pytest.param(
+            ["ablate", GRID, "--address", "auto", "--output", "study"], "--address", id="ablate-address"
+        ),
+        pytest.param(["ablate", GRID, "--grid", "p_h=2", "--output", "study"], "p_h", id="ablate-range"),
         pytest.param(["train", GRID, "--checkpoint-seconds", "0"], "--checkpoint-seconds", id="train-ckpt-s"),
         pytest.param(["train", GRID, "--resume", "/no/such/run"], "--resume", id="train-resume-missing"),
         pytest.param(["train", "--preset", "tiny"], "env ID", id="train-no-env"),
@@ -91,8 +95,9 @@ def test_bad_input_is_one_line_exit_2_and_leaves_nothing(argv, needle, capsys, t
         ["evaluate", "shortest-path", GRID, "--episodes", "1"],
         ["render", "shortest-path", GRID],
         ["sweep", GRID, "--param", "p_h=0,1"],
+        ["ablate", GRID, "--grid", "p_h=0"],
     ],
-    ids=["train", "evaluate", "render", "sweep"],
+    ids=["train", "evaluate", "render", "sweep", "ablate"],
 )
 def test_unwritable_output_is_refused_before_any_work(argv, capsys, tmp_path):
     blocker = tmp_path / "a-file"
