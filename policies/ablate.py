@@ -742,7 +742,15 @@ def plot_curves(study: Study, path: Path) -> Path:
                         continue
                     c = colours[study.settings.index(s) % len(colours)]
                     shown = {k: v for k, v in s.items() if k != "obstacle" or len(groups) == 1}
-                    ax.plot(x, mean, color=c, label=_label(shown), lw=1.4)
+                    ax.plot(
+                        x,
+                        mean,
+                        color=c,
+                        label=_label(shown),
+                        lw=1.4,
+                        marker="o" if len(x) <= 20 else None,
+                        ms=3,
+                    )
                     ax.fill_between(x, low, high, color=c, alpha=0.2, lw=0)
                     if not scaled:
                         values += [*mean, *low, *high]
