@@ -2,9 +2,11 @@
 to end (Tune, CSV, PNG, table), resume after ``kill -9``, failed-trial reporting, and (``slow``) the same
 study on a local two-node Ray cluster.
 
-Budget (2 free cores): validation tests < 1 s each; the end-to-end test ~40 s (2 trials of one 256-step
-iteration and 5 evaluation episodes each); the kill/resume test ~90 s (two driver start-ups); the failure
-test ~10 s; the cluster test ~2 min (gated by ``CROWDGRID_LONG_TESTS=1``).
+Budget: validation tests < 1 s each. The Tune tests start Ray and run tiny trials (one 256-step
+iteration, 3-5 evaluation episodes); on the 2-core development machine with the trials at about 10 % of
+a core (two trainings running at a higher priority) the end-to-end and failure tests took 266 s together,
+the kill/resume test about 15 min and the cluster test 7 min, so expect roughly a tenth of that on 2 free
+cores. The cluster test is gated by ``CROWDGRID_LONG_TESTS=1``.
 """
 
 from __future__ import annotations
