@@ -5,8 +5,8 @@ study on a local two-node Ray cluster.
 Budget: validation tests < 1 s each. The Tune tests start Ray and run tiny trials (one 256-step
 iteration, 3-5 evaluation episodes); on the 2-core development machine with the trials at about 10 % of
 a core (two trainings running at a higher priority) the end-to-end and failure tests took 266 s together,
-the kill/resume test about 15 min and the cluster test 7 min, so expect roughly a tenth of that on 2 free
-cores. The cluster test is gated by ``CROWDGRID_LONG_TESTS=1``.
+the kill/resume test about 15 min and the cluster test 7 min (not yet timed on free cores). The cluster
+test is gated by ``CROWDGRID_LONG_TESTS=1``.
 """
 
 from __future__ import annotations
