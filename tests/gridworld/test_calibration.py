@@ -1,8 +1,8 @@
 """Calibrated action sets (``crowdgrid.gridworld.calibration``): oracle actions on hand-built sites, the
 coverage guarantee of the Beta-corrected split-conformal threshold, and backtracking out of a dead end.
 
-Budget: the held-out coverage test draws 1000 states of the obstacle site (~15 s on one free core); the
-others take a second or two.
+Budget: the held-out coverage fixture draws 1000 states of the obstacle site; the whole file took 60-90 s
+on the loaded 2-core development machine (a fraction of that on a free core).
 """
 
 from __future__ import annotations
@@ -207,13 +207,15 @@ def test_calibrated_policy_on_the_real_env_connects():
         assert 0.0 <= row["spl"].mean <= 1.0 and row["success<=20"].mean <= row["success"].mean
 
 
-def test_example_script_runs_at_a_tiny_size(capsys):
+def test_example_script_runs_at_a_tiny_size(capsys, monkeypatch):
     import importlib.util
+    import sys
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[2] / "examples" / "grid_calibrated_sets.py"
     spec = importlib.util.spec_from_file_location("grid_calibrated_sets", path)
     module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)  # dataclasses look their module up there
     spec.loader.exec_module(module)
     module.main(module.Args(p_h=(0.3,), alphas=(0.1,), sizes=(30,), held_out=30, episodes=5))
     out = capsys.readouterr().out
