@@ -49,12 +49,14 @@ nav:
       - Crowd env: guide/crowd.md
       - Prediction, conformal, cost: guide/uncertainty.md
       - Training with RLlib: guide/training.md
+      - Ablations and calibrated sets: guide/ablation.md
       - Crowd policy: guide/crowd_policy.md
   - API reference: api.md
   - Results:
       - results/index.md
       - Grid world throughput: results/gridworld-throughput.md
       - Grid-world training: results/grid-training.md
+      - Grid-world ablation and calibrated sets: results/grid-ablation.md
       - Crowd baselines and throughput: results/crowd-baselines-throughput.md
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
