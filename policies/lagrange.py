@@ -20,6 +20,7 @@ from typing import Any
 
 __all__ = [
     "LAGRANGE_DEFAULTS",
+    "EpisodeCostSums",
     "EpisodeCostWindow",
     "LagrangeMultiplier",
     "check_lagrange_keys",
@@ -135,6 +136,34 @@ class LagrangeMultiplier:
         self.updates = int(state.get("updates", 0))
 
 
+class EpisodeCostSums:
+    """Undiscounted cost of each running episode, summed over the chunks it reaches the learner in.
+
+    :meth:`add` adds one chunk to its episode's sum and, for the chunk that ends the episode, returns the
+    total and forgets the episode. Nothing else is kept; running sums are not checkpointed.
+    """
+
+    def __init__(self) -> None:
+        self._running: dict[Any, float] = {}
+
+    def add(self, episode_id: Any, cost: float, done: bool) -> float | None:
+        """One chunk of episode ``episode_id`` with undiscounted ``cost``; ``done``: it ends the episode.
+        Returns the episode's total cost when it ends, else ``None``."""
+        total = self._running.pop(episode_id, 0.0) + float(cost)
+        if not done:
+            self._running[episode_id] = total
+            return None
+        return total
+
+    def clear(self) -> None:
+        """Forget every running episode."""
+        self._running.clear()
+
+    def __len__(self) -> int:
+        """Episodes still running."""
+        return len(self._running)
+
+
 class EpisodeCostWindow:
     """J_c: the mean undiscounted cost of the last ``size`` finished episodes (the seed's 32), built from
     episode chunks.
@@ -150,16 +179,14 @@ class EpisodeCostWindow:
             raise ValueError(f"cost_window must be >= 1, got {size!r}")
         self.size = int(size)
         self.finished: deque[float] = deque(maxlen=self.size)
-        self._running: dict[Any, float] = {}
+        self._running = EpisodeCostSums()
 
     def add(self, episode_id: Any, cost: float, done: bool) -> float | None:
         """One chunk of episode ``episode_id`` with undiscounted ``cost``; ``done``: it ends the episode.
         Returns the episode's total cost when it ends, else ``None``."""
-        total = self._running.pop(episode_id, 0.0) + float(cost)
-        if not done:
-            self._running[episode_id] = total
-            return None
-        self.finished.append(total)
+        total = self._running.add(episode_id, cost, done)
+        if total is not None:
+            self.finished.append(total)
         return total
 
     def extend(self, costs: Any) -> None:
@@ -175,7 +202,7 @@ class EpisodeCostWindow:
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.finished = deque((float(c) for c in state.get("finished", [])), maxlen=self.size)
-        self._running = {}
+        self._running.clear()
 
 
 def check_lagrange_keys(overrides: dict[str, Any]) -> None:

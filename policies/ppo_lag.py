@@ -71,7 +71,7 @@ from crowdgrid.policies.cost_connectors import (
 )
 from crowdgrid.policies.lagrange import (
     LAGRANGE_DEFAULTS,
-    EpisodeCostWindow,
+    EpisodeCostSums,
     LagrangeMultiplier,
     lagrange_settings,
 )
@@ -104,8 +104,8 @@ class PPOLag(PPO):
 
     def _finished_episode_costs(self, episodes: list[Any]) -> list[float]:
         """Sum each sampled chunk's cost into its episode; the totals of the episodes that ended."""
-        if not hasattr(self, "_running_costs"):
-            self._running_costs = EpisodeCostWindow(1)
+        if not hasattr(self, "_running_costs"):  # per driver; a restored run starts its episodes afresh
+            self._running_costs = EpisodeCostSums()
         key = (self.config.learner_config_dict or {}).get("cost_key", "cost")
         finished = []
         for chunk in episodes:

@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from crowdgrid.policies.lagrange import EpisodeCostWindow
+from crowdgrid.policies.lagrange import EpisodeCostSums, EpisodeCostWindow
 
 # --- J_c over the last N finished episodes (numpy only) ---
 
@@ -48,6 +48,42 @@ def test_cost_window_on_a_long_known_stream():
             totals.append(running.pop(eid))
         if totals:
             assert w.mean() == pytest.approx(np.mean(totals[-32:]), rel=1e-9), step
+
+
+def test_episode_cost_sums_add_chunks_and_forget_finished_episodes():
+    sums = EpisodeCostSums()
+    assert sums.add("a", 1.0, done=False) is None and len(sums) == 1
+    assert sums.add("b", 2.0, done=True) == pytest.approx(2.0)  # one chunk: its own total
+    assert sums.add("a", 0.25, done=False) is None
+    assert sums.add("a", 0.5, done=True) == pytest.approx(1.75) and len(sums) == 0
+    assert sums.add("a", 3.0, done=True) == pytest.approx(3.0)  # a finished id starts again from 0
+    sums.add("c", 1.0, done=False)
+    sums.clear()
+    assert len(sums) == 0 and sums.add("c", 1.0, done=True) == pytest.approx(1.0)
+
+
+def test_ppo_lag_sums_chunks_into_finished_episode_costs():
+    """``PPOLag._finished_episode_costs``: each chunk's costs (``infos[1:]``) join its episode; only the
+    episodes that ended in a batch come out, in chunk order, and a running one carries to the next batch."""
+    pytest.importorskip("ray.rllib")
+    from types import SimpleNamespace
+
+    from crowdgrid.policies.ppo_lag import PPOLag
+
+    class Chunk:
+        def __init__(self, id_, costs, done):
+            self.id_, self.is_done = id_, done
+            self._infos = [{}] + [{"cost": c} for c in costs]
+
+        def get_infos(self):
+            return self._infos
+
+    algo = SimpleNamespace(config=SimpleNamespace(learner_config_dict={"cost_key": "cost"}))
+    batch1 = [Chunk("a", [1.0, 0.5], False), Chunk("b", [2.0], True)]
+    assert PPOLag._finished_episode_costs(algo, batch1) == pytest.approx([2.0])
+    batch2 = [Chunk("c", [0.0], True), Chunk("a", [0.25], True)]
+    assert PPOLag._finished_episode_costs(algo, batch2) == pytest.approx([0.0, 1.75])
+    assert len(algo._running_costs) == 0
 
 
 # --- clipped value loss ---
