@@ -8,6 +8,14 @@ writes ``<output>/<preset>/metrics.csv`` (return, success, cost, λ, timings per
 and the robot RLModule alone (``module/``, small: what ``crowdgrid evaluate`` and the ``pretrained:`` loader
 read) every ``--save-every`` iterations and at the end (also on Ctrl-C and SIGTERM).
 
+Full checkpoints (weights, both Adam states, λ and its cost window, counters) use the same machinery as
+``crowdgrid train`` (:mod:`crowdgrid.policies.runs`): ``<output>/<run>/checkpoints/iter_NNNNNN`` every
+``--checkpoint-every`` iterations and ``--checkpoint-seconds`` of wall time, and ``checkpoints/final`` at
+the end, each written to a temp folder with its completeness marker last, then renamed; the newest
+``--keep-checkpoints`` periodic ones are kept. ``--resume`` continues every run from its newest complete
+checkpoint (a damaged one is skipped for the previous one); a run holding only the single
+``<run>/checkpoint`` folder that earlier versions of this script wrote is resumed from that.
+
 The shipped checkpoints (``crowdgrid/policies/pretrained/``) came from several calls like the one below,
 each continuing the previous with ``--init-from``; every call is recorded in the checkpoint's ``info.json``::
 
@@ -31,11 +39,30 @@ import argparse
 import csv
 import dataclasses
 import datetime as dt
+import json
 import math
 import os
 import signal
 import time
 from pathlib import Path
+
+OFFSET_FILE = "train_crowd_offset.json"
+"""In each checkpoint: the iteration and timestep offset (from ``--init-from``) added to the logged rows."""
+
+
+def resume_source(run_dir: Path) -> Path | None:
+    """What ``--resume`` continues ``run_dir`` from: its newest complete checkpoint under ``checkpoints/``,
+    else the single ``checkpoint/`` folder earlier versions of this script wrote (``checkpoint.old`` is
+    renamed back if a kill fell between that version's two renames); None if there is neither."""
+    from crowdgrid.policies import runs as run_dirs
+
+    latest = run_dirs.latest_checkpoint(run_dir / "checkpoints")
+    if latest is not None:
+        return latest.path
+    legacy, old = run_dir / "checkpoint", run_dir / "checkpoint.old"
+    if not legacy.exists() and (old / "rllib_checkpoint.json").exists():
+        old.rename(legacy)
+    return legacy if (legacy / "rllib_checkpoint.json").exists() else None
 
 
 def _deadline(text: str | None) -> float | None:
@@ -61,13 +88,21 @@ def main() -> None:
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
     parser.add_argument(
         "--checkpoint-every", type=int, default=25,
-        help="iterations between full checkpoints (<run>/checkpoint: weights, both Adam states, λ and its "
-        "cost window, counters; written to a temp folder, then renamed)",
+        help="iterations between full checkpoints (<run>/checkpoints/iter_NNNNNN: weights, both Adam "
+        "states, λ and its cost window, counters; written atomically with a completeness marker); 0: off",
     )  # fmt: skip
     parser.add_argument(
+        "--checkpoint-seconds", type=float, default=300.0,
+        help="also checkpoint when this much wall time passed since a run's last checkpoint; 0: off",
+    )  # fmt: skip
+    parser.add_argument(
+        "--keep-checkpoints", type=int, default=3, help="periodic checkpoints kept per run (and final)"
+    )
+    parser.add_argument(
         "--resume", action="store_true",
-        help="continue every run from its <output>/<run>/checkpoint (same flags as the first call); "
-        "metrics.csv is cut back to the checkpoint's iteration and continues",
+        help="continue every run from its newest complete checkpoint (same flags as the first call; "
+        "also reads the single <run>/checkpoint folder of earlier versions); metrics.csv is cut back to "
+        "the checkpoint's iteration and continues",
     )  # fmt: skip
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override env field")
@@ -93,11 +128,21 @@ def main() -> None:
     args = parser.parse_args()
     if (args.set or args.lagrange or args.override) and not args.tag:
         parser.error("--set/--lagrange/--override change the preset: name the variant with --tag")
+    if args.checkpoint_every < 0 or args.checkpoint_seconds < 0 or args.keep_checkpoints < 1:
+        parser.error("--checkpoint-every and --checkpoint-seconds must be >= 0, --keep-checkpoints >= 1")
+    if args.resume and args.init_from:
+        parser.error("--resume and --init-from exclude each other")
+    if args.resume:  # before Ray starts: every run must hold a checkpoint to continue
+        for preset_name in args.presets:
+            run_dir = Path(args.output) / (f"{preset_name}-{args.tag}" if args.tag else preset_name)
+            if resume_source(run_dir) is None:
+                parser.error(f"--resume: {run_dir} holds no complete checkpoint")
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 
     import torch
     from ray.rllib.core import DEFAULT_MODULE_ID
 
+    from crowdgrid.policies import runs as run_dirs
     from crowdgrid.policies.cli import _env_overrides
     from crowdgrid.policies.crowd_presets import CROWD_ALGOS
     from crowdgrid.policies.presets import Preset, get_preset, save_preset
@@ -153,13 +198,6 @@ def main() -> None:
                 f"algo={algo_name} env={args.env_id}\n"
             )
         prev_rows: list[dict] = []
-        resume_from = out / "checkpoint"
-        if args.resume and not resume_from.exists() and (out / "checkpoint.old").exists():
-            (out / "checkpoint.old").rename(resume_from)  # killed between the two renames
-        if args.resume and not (resume_from / "rllib_checkpoint.json").exists():
-            parser.error(f"--resume: {resume_from} holds no complete checkpoint")
-        if args.resume and args.init_from:
-            parser.error("--resume and --init-from exclude each other")
         if args.init_from:
             prev = Path(args.init_from) / name
             if not prev.is_dir():
@@ -171,14 +209,21 @@ def main() -> None:
                 preset = preset.replace(lagrange={**preset.lagrange, "lambda_init": lam})
         algorithm = build_config(args.env_id, algo_name, preset, seed=args.seed).build_algo()
         offset = {"iteration": 0.0, "timesteps": 0.0}
+        done = {"iteration": 0.0, "timesteps": 0.0}  # as logged in metrics.csv (offset included)
         if args.resume:
-            algorithm.restore_from_path(str(resume_from.resolve()))
-            done_iters = int(algorithm.iteration)
-            prev_rows = [
-                r for r in csv.DictReader((out / "metrics.csv").open()) if float(r["iteration"]) <= done_iters
-            ]
+            restored = run_dirs.restore_newest(algorithm.restore_from_path, out / "checkpoints")
+            if restored is not None:
+                source = restored.path
+                done = {"iteration": float(restored.iteration), "timesteps": restored.timesteps}
+                offset_file = restored.path / OFFSET_FILE
+                if offset_file.exists():
+                    offset = {k: float(v) for k, v in json.loads(offset_file.read_text()).items()}
+            else:  # the single folder of earlier versions: no marker, no offset (they kept none)
+                source = resume_source(out)
+                algorithm.restore_from_path(str(source.resolve()))
+                done = {"iteration": float(algorithm.iteration), "timesteps": math.nan}
             with (out / "command.txt").open("a") as cmd:
-                cmd.write(f"resumed at iteration {done_iters}\n")
+                cmd.write(f"resumed at iteration {done['iteration']:.0f} from {source}\n")
         if args.init_from:
             from ray.rllib.core.rl_module.rl_module import RLModule
 
@@ -193,13 +238,22 @@ def main() -> None:
             (out / "command.txt").write_text(
                 (prev / "command.txt").read_text() + (out / "command.txt").read_text()
             )
-        fh = (out / "metrics.csv").open("w", newline="")
+        csv_path = out / "metrics.csv"
+        if args.resume:  # rows after the checkpoint are redone; a torn last line is dropped
+            kept = run_dirs.truncate_metrics(csv_path, int(done["iteration"]), list(METRIC_COLUMNS))
+            if math.isnan(done["timesteps"]):
+                rows = list(csv.DictReader(csv_path.open())) if kept else []
+                done["timesteps"] = float(rows[-1]["timesteps"]) if rows else 0.0
+        else:
+            with csv_path.open("w", newline="") as fresh:
+                header = csv.DictWriter(fresh, fieldnames=list(METRIC_COLUMNS))
+                header.writeheader()
+                header.writerows(prev_rows)
+        fh = csv_path.open("a", newline="")
         writer = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
-        writer.writeheader()
-        for row in prev_rows:
-            writer.writerow(row)
-        runs[name] = {"algo": algorithm, "out": out, "fh": fh, "writer": writer, "steps": 0.0, "it": 0,
-                      "offset": offset}  # fmt: skip
+        runs[name] = {"algo": algorithm, "out": out, "fh": fh, "writer": writer, "it": 0, "offset": offset,
+                      "done": done, "steps": done["timesteps"] - offset["timesteps"],
+                      "last_ckpt": time.monotonic()}  # fmt: skip
 
     def save(run: dict) -> None:
         module = run["algo"].get_module()
@@ -212,20 +266,20 @@ def main() -> None:
             shutil.rmtree(final)
         tmp.rename(final)
 
-    def checkpoint(run: dict) -> None:
-        """Full algorithm state to <run>/checkpoint, atomically (a kill leaves the previous one whole)."""
-        import shutil
+    def checkpoint(run: dict, name: str | None = None) -> None:
+        """Full algorithm state to <run>/checkpoints/<name> (default: iter_NNNNNN), atomically with its
+        completeness marker; the offset of the logged counters goes with it, for a later --resume."""
+        it, steps = int(run["done"]["iteration"]), run["done"]["timesteps"]
 
-        final = run["out"] / "checkpoint"
-        tmp = run["out"] / "checkpoint.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        run["algo"].save_to_path(str(tmp.resolve()))
-        old = run["out"] / "checkpoint.old"
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
+        def save_to(path: str) -> None:
+            run["algo"].save_to_path(path)
+            (Path(path) / OFFSET_FILE).write_text(json.dumps(run["offset"]))
+
+        folder = run["out"] / "checkpoints"
+        run_dirs.write_checkpoint(save_to, folder, name or f"iter_{it:06d}", it, steps)
+        if name is None:
+            run_dirs.prune_checkpoints(folder, args.keep_checkpoints)
+        run["last_ckpt"] = time.monotonic()
 
     def _stop(signum, frame):  # SIGTERM (cluster preemption, `kill`): leave through the finally below
         raise SystemExit(f"stopped by signal {signum}")
@@ -243,17 +297,21 @@ def main() -> None:
                 run["steps"], run["it"] = row["timesteps"], run["it"] + 1
                 for key, value in run["offset"].items():
                     row[key] += value
+                run["done"] = {"iteration": row["iteration"], "timesteps": row["timesteps"]}
                 run["writer"].writerow(row)
                 run["fh"].flush()
                 print(f"[{name:10s} {time.time() - t0:7.0f}s] {format_progress(row)}", flush=True)
                 if run["it"] % args.save_every == 0:
                     save(run)
-                if args.checkpoint_every and run["it"] % args.checkpoint_every == 0:
+                due_time = (
+                    args.checkpoint_seconds and time.monotonic() - run["last_ckpt"] >= args.checkpoint_seconds
+                )
+                if (args.checkpoint_every and run["it"] % args.checkpoint_every == 0) or due_time:
                     checkpoint(run)
     finally:
         for run in runs.values():
             save(run)
-            checkpoint(run)
+            checkpoint(run, "final")
             run["fh"].close()
             run["algo"].stop()
     print(

@@ -15,6 +15,7 @@ import csv
 import json
 import os
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ __all__ = [
     "load_run",
     "prune_checkpoints",
     "resolve_resume",
+    "restore_newest",
     "truncate_metrics",
     "write_checkpoint",
     "write_run",
@@ -121,6 +123,31 @@ def prune_checkpoints(checkpoints: Path, keep: int) -> None:
         shutil.rmtree(p, ignore_errors=True)
     for p in checkpoints.glob(".tmp-*"):
         shutil.rmtree(p, ignore_errors=True)
+
+
+def restore_newest(
+    restore: Callable[[str], Any], checkpoints: Path, first: CheckpointInfo | None = None
+) -> CheckpointInfo | None:
+    """``restore(path)`` the newest loadable complete checkpoint under ``checkpoints/`` (``first`` before
+    the others, when given) and return it; None if there is none (the run restarts at iteration 0). One
+    that fails to load is reported on stderr and the previous one is tried; ``RuntimeError`` if none loads.
+    ``restore`` is e.g. ``algorithm.restore_from_path``."""
+    candidates = [first] if first is not None else []
+    candidates += [
+        c for c in reversed(complete_checkpoints(checkpoints)) if first is None or c.path != first.path
+    ]
+    errors = []
+    for info in candidates:
+        try:
+            restore(str(info.path.resolve()))
+            return info
+        except Exception as exc:  # a damaged checkpoint: fall back to the previous one
+            errors.append(f"{info.path.name}: {type(exc).__name__}: {exc}")
+            print(f"crowdgrid: warning: checkpoint {info.path} does not load ({type(exc).__name__}); "
+                  "trying the previous one", file=sys.stderr, flush=True)  # fmt: skip
+    if errors:
+        raise RuntimeError("no checkpoint of the run loads: " + "; ".join(errors))
+    return None
 
 
 def resolve_resume(path: str | Path) -> tuple[Path, CheckpointInfo | None]:

@@ -513,7 +513,11 @@ def train(
     algorithm = config.build_algo()
     fresh_dir = not out.exists()
     try:
-        restored = _restore(algorithm, out / "checkpoints", plan.resume) if plan.resumed else None
+        restored = (
+            runs.restore_newest(algorithm.restore_from_path, out / "checkpoints", plan.resume)
+            if plan.resumed
+            else None
+        )
         if not plan.resumed and (out / "run.json").exists():  # overwrite: the old run's outputs go
             import shutil
 
@@ -629,29 +633,6 @@ def _restore_signals(previous: dict[int, Any]) -> None:
 
     for sig, handler in previous.items():
         signal.signal(sig, handler)
-
-
-def _restore(algorithm: Any, checkpoints: Path, first: Any) -> Any:
-    """Restore the newest loadable complete checkpoint (``first``, then older ones); None if there is none
-    (the run restarts at iteration 0). A checkpoint that fails to load is reported and skipped."""
-    from crowdgrid.policies import runs
-
-    candidates = [first] if first is not None else []
-    candidates += [
-        c for c in reversed(runs.complete_checkpoints(checkpoints)) if first is None or c.path != first.path
-    ]
-    errors = []
-    for info in candidates:
-        try:
-            algorithm.restore_from_path(str(info.path.resolve()))
-            return info
-        except Exception as exc:  # a damaged checkpoint: fall back to the previous one
-            errors.append(f"{info.path.name}: {type(exc).__name__}: {exc}")
-            print(f"crowdgrid: warning: checkpoint {info.path} does not load ({type(exc).__name__}); "
-                  "trying the previous one", file=sys.stderr, flush=True)  # fmt: skip
-    if errors:
-        raise RuntimeError("no checkpoint of the run loads: " + "; ".join(errors))
-    return None
 
 
 def _lifetime_steps(algorithm: Any) -> float:

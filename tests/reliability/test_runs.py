@@ -102,3 +102,25 @@ def test_run_json_is_written_atomically(tmp_path):
     runs.write_run(tmp_path, {"a": 1})
     assert json.loads((tmp_path / "run.json").read_text()) == {"a": 1}
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_restore_newest_skips_a_checkpoint_that_does_not_load(tmp_path, capsys):
+    ck = tmp_path / "checkpoints"
+    for it in (1, 2, 3):
+        runs.write_checkpoint(_fake_save(FILES), ck, f"iter_{it:06d}", it, 100.0 * it)
+    tried = []
+
+    def restore(path: str) -> None:
+        tried.append(path.rsplit("/", 1)[-1])
+        if path.endswith("iter_000003"):
+            raise RuntimeError("damaged")
+
+    info = runs.restore_newest(restore, ck)
+    assert info.iteration == 2 and tried == ["iter_000003", "iter_000002"]
+    assert "iter_000003 does not load" in capsys.readouterr().err
+    tried.clear()  # an explicit first choice goes first, then the others newest first
+    assert runs.restore_newest(restore, ck, runs.is_complete(ck / "iter_000001")).iteration == 1
+    assert tried == ["iter_000001"]
+    assert runs.restore_newest(restore, tmp_path / "none") is None  # no checkpoint: start afresh
+    with pytest.raises(RuntimeError, match="no checkpoint of the run loads"):
+        runs.restore_newest(lambda p: 1 / 0, ck)
