@@ -146,7 +146,7 @@ class CrowdConfig:
     arena_half_width: float = 6.0
     """Robot start and goal are drawn from U(-a, a)^2 [m] (circle and square layouts)."""
     robot_min_start_goal: float = 8.0
-    """Robot start and goal are redrawn until at least this far apart [m]."""
+    """Robot start and goal are redrawn until at least this far apart [m] (≤ 2 ``arena_half_width``)."""
     circle_radius: float = 6.0 * math.sqrt(2.0)
     """Circle-crossing radius R [m] (6√2 ≈ 8.485)."""
     square_width: float = 10.0
@@ -448,6 +448,14 @@ class CrowdConfig:
                 raise bad(
                     "density", f"is too high to place people: discs would cover {cover:.0%} of the region"
                 )
+        if self.layout != "dense" and self.robot_min_start_goal > 2 * self.arena_half_width:
+            # Start and goal are drawn in a square of side 2a; beyond d = 2a a draw fits too rarely (< 2.5 %
+            # at d = 2a, 0.15 % at 2.4a, none past 2√2 a) for the sampler's tries.
+            raise bad(
+                "robot_min_start_goal",
+                f"must be <= 2 * arena_half_width = {2 * self.arena_half_width:g} m (the side of the square "
+                "start and goal are drawn in)",
+            )
         if self.layout == "circle" and 2 * self.robot_radius >= self.circle_radius:
             raise bad("robot_radius", f"must be below circle_radius / 2 = {self.circle_radius / 2:g} m")
         if self.layout == "square" and 2 * self.robot_radius >= self.square_width / 2:

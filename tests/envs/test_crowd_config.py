@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from crowdgrid.envs import crowd_nav_v0
@@ -67,11 +68,20 @@ def test_round_trip_and_frozen():
         ({"sensor_range": float("nan")}, "sensor_range"),
         ({"human_radius_max": 0.1}, "human_radius_max"),
         ({"cost_predicted_steps": 6}, "cost_predicted_steps"),
+        ({"arena_half_width": 1.0}, "robot_min_start_goal"),  # 8 m apart in a 2 m square
+        ({"robot_min_start_goal": 12.5}, "robot_min_start_goal"),
     ],
 )
 def test_invalid_config_names_the_field(overrides, field):
     with pytest.raises(ValueError, match=rf"\b{field}\b"):
         CrowdConfig(**overrides)
+
+
+def test_start_goal_distance_up_to_the_arena_side_resets():
+    env = crowd_nav_v0.parallel_env(robot_min_start_goal=12.0)  # = 2 * arena_half_width: accepted
+    obs, _ = env.reset(seed=0)
+    start, goal = env.core_state.position[0, -1], env.core_state.goal[0, -1]
+    assert float(np.hypot(*(start - goal))) >= 12.0 - 1e-9
 
 
 def test_density_too_high_names_density():
