@@ -41,6 +41,11 @@ MAX_LENGTH = 1000.0
 """Upper bound of every length field (arena, sensor range, distances) [m]."""
 MAX_HUMANS = 1000
 """Upper bound of ``num_humans``."""
+MAX_CIRCLE_COVER = 0.6
+"""Circle crossing: the largest share of the spawn band (the circle swept by the 2 m start noise, about
+16 R + 4 m^2) the humans' starts and goals may cover, as discs of radius ``human_radius_max +
+spawn_clearance / 2``. Random placement jams near 0.7 (1 % of the resets failed at 0.70 with the default
+radii, 10 % at 0.73 with R = 5 m; none in 300 at 0.67)."""
 
 
 def apply_max_cycles(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -461,10 +466,18 @@ class CrowdConfig:
         if self.layout == "square" and 2 * self.robot_radius >= self.square_width / 2:
             raise bad("robot_radius", f"must be below square_width / 4 = {self.square_width / 4:g} m")
         if self.layout == "circle" and self.num_humans > 0:
-            # Spawn capacity on the circle: each human needs an arc of about 2 r_max + clearance.
-            need = self.num_humans * (2 * self.human_radius_max + self.spawn_clearance)
-            if need > 2 * math.pi * self.circle_radius * 1.5:
-                raise bad("num_humans", "is too many to place on the crossing circle")
+            # Spawn capacity on the circle: 2N discs (each start and its antipodal goal) in the band the
+            # start noise sweeps around the circle; the sampler's redraws stall as the cover nears jamming.
+            disc = math.pi * (self.human_radius_max + 0.5 * self.spawn_clearance) ** 2
+            cover = 2 * self.num_humans * disc / (16 * self.circle_radius + 4)
+            if cover > MAX_CIRCLE_COVER:
+                most = math.floor(MAX_CIRCLE_COVER * (16 * self.circle_radius + 4) / (2 * disc))
+                raise bad(
+                    "num_humans",
+                    f"is too many to place on the crossing circle: at most {most} with circle_radius, "
+                    "human_radius_max and spawn_clearance as set (starts and goals would cover "
+                    f"{cover:.0%} of the spawn band, limit {MAX_CIRCLE_COVER:.0%})",
+                )
 
     # --- derived --------------------------------------------------------------------------------------
     @property

@@ -70,6 +70,8 @@ def test_round_trip_and_frozen():
         ({"cost_predicted_steps": 6}, "cost_predicted_steps"),
         ({"arena_half_width": 1.0}, "robot_min_start_goal"),  # 8 m apart in a 2 m square
         ({"robot_min_start_goal": 12.5}, "robot_min_start_goal"),
+        ({"num_humans": 42}, "num_humans"),  # too dense to place on the circle (the fuzz's case)
+        ({"num_humans": 25, "circle_radius": 5.0}, "num_humans"),
     ],
 )
 def test_invalid_config_names_the_field(overrides, field):
@@ -82,6 +84,14 @@ def test_start_goal_distance_up_to_the_arena_side_resets():
     obs, _ = env.reset(seed=0)
     start, goal = env.core_state.position[0, -1], env.core_state.goal[0, -1]
     assert float(np.hypot(*(start - goal))) >= 12.0 - 1e-9
+
+
+def test_the_most_humans_the_circle_accepts_place_on_every_reset():
+    with pytest.raises(ValueError, match="at most 34 "):
+        CrowdConfig(num_humans=35)
+    env = crowd_nav_v0.parallel_env(num_humans=34)
+    for seed in range(100):  # each reset places all 34 or raises
+        env.reset(seed=seed)
 
 
 def test_density_too_high_names_density():
