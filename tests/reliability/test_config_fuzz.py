@@ -121,7 +121,8 @@ def check_grid(overrides: dict) -> None:
         for a in env.agents:
             o = obs[a]
             assert _finite(o["observation"] if isinstance(o, dict) else o)
-            actions[a] = int(rng.choice(np.flatnonzero(infos[a]["action_mask"])))
+            legal = np.flatnonzero(infos[a]["action_mask"])  # empty when the robot is boxed in
+            actions[a] = int(rng.choice(legal)) if legal.size else 4
         obs, rewards, _, _, infos = env.step(actions)
         assert all(math.isfinite(r) for r in rewards.values())
 

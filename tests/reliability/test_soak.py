@@ -57,11 +57,13 @@ def soak(kind: str, steps: int, samples: int = 20) -> dict[str, float]:
     trace = []
     every = max(1, calls // samples)
     nan_steps = 0
+    no_legal = 0  # robot steps with an all-zero mask (boxed in by walls, human and obstacle; no "stay")
     for i in range(calls):
         if vector:
             if kind == "grid-vector":
                 masks = infos["action_mask"]
-                legal = [np.flatnonzero(m) for m in masks]  # a finished sub-env may mask every action
+                legal = [np.flatnonzero(m) for m in masks]  # a boxed-in robot has no legal action
+                no_legal += sum(k.size == 0 for k in legal)
                 a = np.array([rng.choice(k) if k.size else 4 for k in legal], dtype=np.int64)
             else:
                 a = rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32)
@@ -71,7 +73,9 @@ def soak(kind: str, steps: int, samples: int = 20) -> dict[str, float]:
             if not env.agents:
                 obs, infos = env.reset()
             if kind == "grid":
-                a = int(rng.choice(np.flatnonzero(infos["robot_0"]["action_mask"])))
+                legal = np.flatnonzero(infos["robot_0"]["action_mask"])
+                no_legal += legal.size == 0  # boxed in: any action is an illegal move, the robot stays
+                a = int(rng.choice(legal)) if legal.size else 4
             else:
                 a = rng.uniform(-1, 1, 2).astype(np.float32)
             obs, _, _, _, infos = env.step({"robot_0": a})
@@ -89,6 +93,7 @@ def soak(kind: str, steps: int, samples: int = 20) -> dict[str, float]:
         "rss_end_mb": trace[-1],
         "growth": (trace[-1] - warm) / warm,
         "nan_steps": nan_steps,
+        "no_legal_steps": int(no_legal),
     }
 
 
