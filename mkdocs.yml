@@ -59,3 +59,4 @@ nav:
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
       - Crowd training against the seed's curve: results/crowd-training-seed-parity.md
+      - Reliability (kills, soak, config fuzz): results/reliability.md
