@@ -123,24 +123,36 @@ def forward_numpy(
     return cv + out.reshape(*out.shape[:-1], OBS, 2)
 
 
-@njit(cache=True, fastmath=True)
-def _linear(x, weight, bias, relu):  # pragma: no cover - compiled
-    """x (n, i) @ weight.T (o, i) + bias, optionally ReLU'd; plain loops (no BLAS threads: OpenBLAS threading
-    on these small matrices is 10× slower on a loaded machine)."""
+@njit(cache=True)
+def _linear(x, weight_t, bias, relu):  # pragma: no cover - compiled
+    """x (n, i) @ weight_t (i, o) + bias, optionally ReLU'd; plain loops (no BLAS threads: OpenBLAS threading
+    on these small matrices is 10× slower on a loaded machine).
+
+    Each output is summed over i in order and the vectorised loop runs over the independent outputs, with
+    no fast-math reassociation: the result is the same on every x86-64 CPU (with ``fastmath`` the reduction's
+    vector width, hence its rounding, followed the CPU's SIMD width)."""
     n, d_in = x.shape
-    d_out = weight.shape[0]
+    d_out = weight_t.shape[1]
     out = np.empty((n, d_out), dtype=x.dtype)
     for r in range(n):
         for o in range(d_out):
-            acc = bias[o]
-            for i in range(d_in):
-                acc += x[r, i] * weight[o, i]
-            out[r, o] = acc if (not relu or acc > 0) else 0.0
+            out[r, o] = bias[o]
+        for i in range(d_in):
+            xi = x[r, i]
+            for o in range(d_out):
+                out[r, o] += xi * weight_t[i, o]
+        if relu:
+            for o in range(d_out):
+                if not out[r, o] > 0:
+                    out[r, o] = 0.0
     return out
 
 
 def _lin(x: np.ndarray, p: dict[str, np.ndarray], name: str, relu: bool) -> np.ndarray:
-    return _linear(np.ascontiguousarray(x), p[name + ".weight"], p[name + ".bias"], relu)
+    wt = p.get(name + ".weight_t")
+    if wt is None:  # params not prepared by LearnedPredictor.params32 (e.g. a test's own dict)
+        wt = np.ascontiguousarray(p[name + ".weight"].T)
+    return _linear(np.ascontiguousarray(x), wt, p[name + ".bias"], relu)
 
 
 def forward_sparse(
@@ -215,7 +227,10 @@ class LearnedPredictor:
     def params32(self) -> dict[str, np.ndarray]:
         """float32 copies (the fast inference path)."""
         if getattr(self, "_params32", None) is None:
-            self._params32 = {k: v.astype(np.float32) for k, v in self.params.items()}
+            p32 = {k: v.astype(np.float32) for k, v in self.params.items()}
+            for k in [k for k in p32 if k.endswith(".weight")]:  # _linear reads (in, out) rows
+                p32[k + "_t"] = np.ascontiguousarray(p32[k].T)
+            self._params32 = p32
         return self._params32
 
     def predict_batch(self, hist: np.ndarray, mask: np.ndarray) -> np.ndarray:
