@@ -61,4 +61,5 @@ nav:
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
       - Crowd training against the seed's curve: results/crowd-training-seed-parity.md
+      - Crowd training at the seed's SGD rate: results/crowd-training-sgd-steps.md
       - Reliability (kills, soak, config fuzz): results/reliability.md
