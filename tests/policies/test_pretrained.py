@@ -26,8 +26,9 @@ def test_shipped_names_resolve_and_are_small():
         size = sum(f.stat().st_size for f in path.iterdir() if f.is_file())
         assert size < 2_000_000, (name, size)
         meta = info(name)
-        assert meta["preset"] == name.removesuffix("-cv") and meta["seed"] == 0
+        assert meta["preset"] == name.removesuffix("-cv")
         assert meta["timesteps"] > 0 and "examples/train_crowd.py" in meta["command"]
+        assert f"--seed {meta['seed']} " in meta["command"]  # the recorded seed is the one trained with
     with pytest.raises(ValueError, match="available"):
         resolve("pretrained:no-such-policy")
 
