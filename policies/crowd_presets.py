@@ -35,7 +35,7 @@ change only what two CPU cores limit:
   per minibatch), i.e. 80 SGD steps per 1,920 env steps as the seed's 160 per 3,840; lr 2.5e-4 and clip
   0.1 (the seed's value clip follows: ``value_clip=0.1``). With 4 × 8 minibatches of 240 (32 SGD steps)
   the return curve fell behind the seed's after ≈ 0.3 M steps (−6.1 against its 1.5 at 0.5 M); with 80 it
-  follows it to 1 M steps on two seeds (8.4 and 10.7 against 9.3), at ≈ 1.7× the learner time per
+  follows it to 1 M steps on two seeds (8.4 and 10.7 against 9.3), at ≈ 1.5× the wall-clock per
   iteration;
 * a smaller module (:data:`SMALL_MODULE`: 54,404 parameters with radii, 9,409 of them the cost critic);
 * the seed's actor init (``actor_init="seed"``) and clipped value loss
