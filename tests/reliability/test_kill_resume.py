@@ -170,8 +170,11 @@ def test_kill_and_resume_ci():
 @LONG
 def test_kill_and_resume_twenty_trials():
     n = int(os.environ.get("CROWDGRID_KILL_TRIALS", "20"))
-    res = run_trials(n_kills=n, seed=1, total_iters=2 * n + 4)
-    assert res["kills"] >= n // 2
+    # a call runs 1-2 iterations plus up to 1.5 s (a few more, each with its checkpoint) before its kill:
+    # 6 per kill leaves room, so the run is not finished before the last kill lands
+    res = run_trials(n_kills=n, seed=1, total_iters=6 * n + 4)
+    print(f"kill -9 trials: {res}")  # the figures the reliability page reports (pytest -s)
+    assert res["kills"] == n
 
 
 if __name__ == "__main__":
