@@ -59,6 +59,7 @@ from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, mean_ci, proportion_ci
 from crowdgrid.policies.lagrange import LAGRANGE_DEFAULTS, lagrange_settings
 from crowdgrid.policies.presets import Preset, get_preset
+from crowdgrid.policies.runs import write_text_atomic
 
 __all__ = [
     "DEFAULT_PRESET",
@@ -172,20 +173,13 @@ def allowed_fields(env_id: str) -> dict[str, str]:
     return names
 
 
-def setting_preset(preset: Preset, setting: Mapping[str, Any], kinds: Mapping[str, str]) -> Preset:
-    """``preset`` with ``setting`` routed to its env config, its own fields and its Lagrangian settings."""
-    changes: dict[str, Any] = {}
-    env_config = dict(preset.env_config)
-    lagrange = dict(preset.lagrange)
-    for key, value in setting.items():
-        kind = kinds[key]
-        if kind == "env":
-            env_config[key] = value
-        elif kind == "preset":
-            changes[key] = value
-        elif kind == "lagrange":
-            lagrange[key] = value
-    return preset.replace(**changes, env_config=env_config, lagrange=lagrange)
+def setting_preset(preset: Preset, setting: Mapping[str, Any]) -> Preset:
+    """``preset`` with ``setting`` routed to its own fields, its Lagrangian settings and its env config, as
+    ``crowdgrid sweep`` routes overrides (:func:`crowdgrid.policies.sweep.apply_overrides`); ``algo`` is
+    not a preset field and is left out."""
+    from crowdgrid.policies.sweep import apply_overrides
+
+    return apply_overrides(preset, {k: v for k, v in setting.items() if k != "algo"})[0]
 
 
 def _check_env(env_id: str, env_config: Mapping[str, Any]) -> list[str]:
@@ -252,7 +246,7 @@ def plan_study(
     for setting in axes_settings:
         for key, value in setting.items():  # one value at a time: the message names the culprit
             _check_value(env_id, preset_obj, kinds, key, value)
-        p = setting_preset(preset_obj, setting, kinds)
+        p = setting_preset(preset_obj, setting)
         notes = _check_env(env_id, p.env_config)
         if notes:
             skipped.append(f"{_label(setting)} ({'; '.join(notes)})")
@@ -317,8 +311,7 @@ def _trial(config: dict[str, Any]) -> None:
     from crowdgrid.policies.train import train
 
     base, setting, seed = config["_base"], dict(config["trial"]["setting"]), int(config["trial"]["seed"])
-    kinds = allowed_fields(base["env_id"])
-    preset = setting_preset(Preset.from_dict(base["preset"]), setting, kinds).replace(num_env_runners=0)
+    preset = setting_preset(Preset.from_dict(base["preset"]), setting).replace(num_env_runners=0)
     algo = setting.get("algo", base["algo"])
     run_dir = Path(base["output"]) / "runs" / run_name(setting, seed)
     last: dict[str, float] = {}
@@ -367,7 +360,7 @@ def _trial(config: dict[str, Any]) -> None:
     _write_csv(
         run_dir / "evaluation.csv", [{k: float(r.get(k, math.nan)) for k in EVAL_COLUMNS} for r in ev.records]
     )
-    _write_text(run_dir / "trial.json", json.dumps(record) + "\n")
+    write_text_atomic(run_dir / "trial.json", json.dumps(record) + "\n")
     summary = {f"eval_{k}": float(v.mean) for k, v in ev.summary.items() if math.isfinite(v.mean)}
     tune.report({**last, **summary, "evaluated": 1})
 
@@ -379,13 +372,7 @@ def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[
     writer.writeheader()
     for r in rows:
         writer.writerow({k: r.get(k, "") for k in columns})
-    _write_text(path, buf.getvalue())
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")  # written whole, then renamed: no torn files
-    tmp.write_text(text)
-    tmp.replace(path)
+    write_text_atomic(path, buf.getvalue())
 
 
 # --- the driver ---
@@ -473,7 +460,7 @@ def _check_study_file(study: Study) -> bool:
             )
         return True
     study.output.mkdir(parents=True, exist_ok=True)
-    _write_text(path, json.dumps(spec, indent=1) + "\n")
+    write_text_atomic(path, json.dumps(spec, indent=1) + "\n")
     return False
 
 
@@ -785,8 +772,8 @@ def write_outputs(study: Study, command: str = "") -> dict[str, Path]:
     rows = summarize(study)
     paths = {"csv": out / "results.csv", "md": out / "results.md", "png": out / "curves.png"}
     plot_curves(study, paths["png"])
-    _write_text(paths["csv"], results_csv(study, rows))
-    _write_text(paths["md"], results_markdown(study, rows, command))
+    write_text_atomic(paths["csv"], results_csv(study, rows))
+    write_text_atomic(paths["md"], results_markdown(study, rows, command))
     return paths
 
 

@@ -35,6 +35,7 @@ from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, format_table, mean_ci, proportion_ci
 from crowdgrid.policies.pretrained import info as pretrained_info
 from crowdgrid.policies.pretrained import resolve as resolve_pretrained
+from crowdgrid.policies.runs import write_text_atomic
 
 __all__ = [
     "EvalResult",
@@ -376,9 +377,7 @@ def write_results(results: Sequence[EvalResult], directory: str | Path, stem: st
     directory.mkdir(parents=True, exist_ok=True)
     md = directory / f"{stem}.md"
     for path, fmt in ((directory / f"{stem}.csv", "csv"), (md, "markdown")):
-        tmp = path.with_name(f".{path.name}.tmp")  # written whole, then renamed: no torn tables
-        tmp.write_text(results_table(results, fmt))
-        tmp.replace(path)
+        write_text_atomic(path, results_table(results, fmt))
     return md
 
 

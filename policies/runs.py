@@ -174,6 +174,13 @@ def resolve_resume(path: str | Path) -> tuple[Path, CheckpointInfo | None]:
     )
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole: a hidden temp file beside it, then a rename (no torn file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
 def load_run(run_dir: Path) -> dict[str, Any]:
     """``run.json`` of a run directory (``ValueError`` if unreadable)."""
     try:

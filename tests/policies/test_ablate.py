@@ -54,9 +54,7 @@ def test_grid_axes_are_crossed_and_ineffective_combinations_dropped(tmp_path):
     )
     assert [(s["obstacle"], s["p_o"]) for s in study.settings] == [(False, 0.0), (True, 0.0), (True, 0.3)]
     assert len(study.skipped) == 1 and "p_o" in study.skipped[0]
-    p = ablate.setting_preset(
-        study.preset, {"p_h": 0.1, "lr": 1e-3, "cost_limit": 0.2}, ablate.allowed_fields(GRID)
-    )
+    p = ablate.setting_preset(study.preset, {"p_h": 0.1, "lr": 1e-3, "cost_limit": 0.2, "algo": "ppo"})
     assert p.env_config["p_h"] == 0.1 and p.lr == 1e-3 and p.lagrange["cost_limit"] == 0.2
 
 
