@@ -2,8 +2,10 @@
 
 On a machine shared with other jobs single benchmark runs swing by ±15 %, so before/after claims come from
 this script: each round runs the ``bench/crowd_hotpath.py`` blocks (PettingZoo env, ``metrics=True``,
-batched core at B = 1, 64, 256) once in a subprocess importing checkout A, then once importing checkout B,
-and it reports the median over rounds of the per-CPU-second rates (``time.process_time``) and the wall rates.
+batched core at B = 1, 64, 256; ``reset:<scenario>`` / ``respawn:<scenario>``: calls per second of one
+scenario sampler, e.g. ``reset:square``) once in a subprocess importing checkout A, then once importing
+checkout B, and it reports the median over rounds of the per-CPU-second rates (``time.process_time``) and
+the wall rates.
 
 A checkout is a directory whose ``crowdgrid`` entry is the package root (the repo root is the package root,
 so make one with ``git worktree add /tmp/ab/base <rev> && mkdir /tmp/ab/basepkg &&
@@ -25,7 +27,7 @@ from pathlib import Path
 _CHILD = r"""
 import json, os, sys
 sys.path.insert(0, {bench!r})
-from crowd_hotpath import core_block, measure, pettingzoo_block
+from crowd_hotpath import core_block, measure, pettingzoo_block, sampler_block
 import crowdgrid.envs.sim as sim
 out = {{"file": sim.__file__}}
 for mode in {modes!r}:
@@ -33,6 +35,8 @@ for mode in {modes!r}:
         block = pettingzoo_block()
     elif mode == "pzm":
         block = pettingzoo_block(metrics=True)
+    elif ":" in mode:
+        block = sampler_block(*reversed(mode.split(":")))
     else:
         block = core_block(int(mode[1:]))
     out[mode] = measure(block, {runs}, {seconds})
@@ -69,13 +73,14 @@ def main() -> None:
             results[name].append(res)
             print(f"round {r + 1} {name}: load {res['load']:.1f} ({res['file']})", flush=True)
     print(f"\nmedian over {args.rounds} interleaved rounds ({args.runs} x {args.seconds} s runs each)")
-    print(f"{'mode':8s}{'A wall':>10s}{'A per CPU-s':>14s}{'B wall':>10s}{'B per CPU-s':>14s}{'B/A CPU':>9s}")
+    head = f"{'A wall':>10s}{'A per CPU-s':>14s}{'B wall':>10s}{'B per CPU-s':>14s}{'B/A CPU':>9s}"
+    print(f"{'mode':16s}{head}")
     for m in args.modes:
         aw = statistics.median(x[m][0] for x in results["A"])
         ac = statistics.median(x[m][1] for x in results["A"])
         bw = statistics.median(x[m][0] for x in results["B"])
         bc = statistics.median(x[m][1] for x in results["B"])
-        print(f"{m:8s}{aw:>10,.0f}{ac:>14,.0f}{bw:>10,.0f}{bc:>14,.0f}{bc / ac:>9.2f}")
+        print(f"{m:16s}{aw:>10,.0f}{ac:>14,.0f}{bw:>10,.0f}{bc:>14,.0f}{bc / ac:>9.2f}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ heads to its goal and episodes auto-reset):
 * ``core B=256 prange``: the same with the ``prange`` ORCA kernel (``StepPlan.orca_parallel``), side by
   side with the serial default, interleaved run by run so both see the same load;
 * ``vector B=256``: ``CrowdNavVectorEnv``;
+* ``sampler_block`` (used by ``bench/crowd_ab.py`` modes ``reset:<scenario>`` / ``respawn:<scenario>``):
+  calls per second of one scenario sampler on one env;
 * ``parts``: µs of CPU per call of each piece of one PettingZoo step (B = 1), and per env-step of the pieces
   of a B = 256 core step (``--parts-only`` prints just these).
 
@@ -130,6 +132,40 @@ def vector_block(batch: int) -> Callable[[], int]:
         for _ in range(k):
             env.step(action)
         return k * batch
+
+    block()
+    return block
+
+
+def sampler_block(scenario: str, what: str) -> Callable[[], int]:
+    """Calls of one scenario sampler on one env (``scenarios.reset_env``, or ``respawn`` with every human at
+    its goal so each one is re-created; the unit is calls, not env-steps): the reset/respawn cost that the
+    step benches dilute over whole episodes."""
+    from crowdgrid.envs import scenarios, sim
+    from crowdgrid.envs.config import CrowdConfig
+
+    state = sim.make_state(CrowdConfig.preset(scenario), 1)
+    rng = np.random.default_rng(0)
+    scenarios.reset_env(state, 0, rng)
+    N = state.num_humans
+    if what == "reset":
+
+        def call() -> None:
+            scenarios.reset_env(state, 0, rng)
+
+    elif what == "respawn":
+
+        def call() -> None:
+            state.goal[0, :N] = state.position[0, :N]
+            scenarios.respawn(state, 0, rng)
+
+    else:
+        raise ValueError(f"what must be 'reset' or 'respawn', got {what!r}")
+
+    def block(k: int = 50) -> int:
+        for _ in range(k):
+            call()
+        return k
 
     block()
     return block

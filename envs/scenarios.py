@@ -64,16 +64,25 @@ def obstacle_arrays(config: CrowdConfig) -> tuple[np.ndarray, np.ndarray]:
     return polygon_edges(config.obstacles)
 
 
-def _circle_args(state: CrowdState, b: int) -> tuple:
-    """What the Numba circle-crossing samplers take after ``rng``: env ``b``'s human arrays (position,
-    velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing) and the config's spawn constants."""
+def _attribute_args(state: CrowdState, b: int) -> tuple:
+    """What :func:`_new_human` takes after ``rng`` and ``h``: env ``b``'s attribute arrays (velocity, radius,
+    v_pref, max_speed, neighbor_dist, rushing) and the config's attribute ranges."""
     cfg = state.config
     return (
-        state.position[b], state.velocity[b], state.goal[b], state.radius[b], state.v_pref[b],
-        state.max_speed[b], state.neighbor_dist[b], state.rushing[b], float(cfg.human_radius_min),
-        float(cfg.human_radius_max), float(cfg.human_v_pref_min), float(cfg.human_v_pref_max),
-        float(cfg.neighbor_dist_min), float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
-        float(cfg.circle_radius), 0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
+        state.velocity[b], state.radius[b], state.v_pref[b], state.max_speed[b], state.neighbor_dist[b],
+        state.rushing[b], float(cfg.human_radius_min), float(cfg.human_radius_max),
+        float(cfg.human_v_pref_min), float(cfg.human_v_pref_max), float(cfg.neighbor_dist_min),
+        float(cfg.neighbor_dist_max), float(cfg.rushing_speed),
+    )  # fmt: skip
+
+
+def _circle_args(state: CrowdState, b: int) -> tuple:
+    """What the Numba circle-crossing samplers take after ``rng``: env ``b``'s position and goal, the
+    :func:`_attribute_args`, and the config's spawn constants."""
+    cfg = state.config
+    return (
+        state.position[b], state.goal[b], *_attribute_args(state, b), float(cfg.circle_radius),
+        0.0 if cfg.faithful else -1.0, float(cfg.spawn_clearance), _MAX_TRIES,
     )  # fmt: skip
 
 
@@ -130,7 +139,10 @@ def _fits(x, y, h, others, position, goal, radius, clearance):  # pragma: no cov
 @njit(cache=True)
 def _new_human(rng, h, velocity, radius, v_pref, max_speed, neighbor_dist, rushing, r_lo, r_hi, v_lo, v_hi,
                d_lo, d_hi, rush_speed):  # pragma: no cover  # fmt: skip
-    """Numba twin of :func:`_draw_attributes` (same draws, same order) on one env's arrays."""
+    """New attributes of human ``h`` (at creation/respawn) on one env's arrays: radius ~ U(r_lo, r_hi), v_pref
+    ~ U(v_lo, v_hi), ORCA neighbour distance ~ U(d_lo, d_hi) (drawn in that order), v_pref = rush_speed for
+    a rushing slot, v_max = v_pref, v = 0. The only implementation: Python samplers call it through
+    :func:`_draw_attributes`."""
     radius[h] = _uniform(rng, r_lo, r_hi)
     v_pref[h] = _uniform(rng, v_lo, v_hi)
     neighbor_dist[h] = _uniform(rng, d_lo, d_hi)
@@ -182,7 +194,7 @@ def _all_but(A, h):  # pragma: no cover
 
 
 @njit(cache=True)
-def _circle_respawn_env(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
+def _circle_respawn_env(rng, position, goal, velocity, radius, v_pref, max_speed, neighbor_dist, rushing,
                         r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance, max_tries,
                         mask, edges, starts):  # pragma: no cover  # fmt: skip
     """Circle-crossing respawn of one env's arrived humans (new attributes, start and goal; v = 0).
@@ -229,7 +241,7 @@ def _circle_goal_change_env(rng, position, goal, radius, v_pref, prob, noise, R,
 
 
 @njit(cache=True)
-def _circle_spawn_all(rng, position, velocity, goal, radius, v_pref, max_speed, neighbor_dist, rushing,
+def _circle_spawn_all(rng, position, goal, velocity, radius, v_pref, max_speed, neighbor_dist, rushing,
                       r_lo, r_hi, v_lo, v_hi, d_lo, d_hi, rush_speed, R, noise_lo, clearance,
                       max_tries, edges, starts):  # pragma: no cover  # fmt: skip
     """Reset-time circle crossing of one env: humans 0..N-1 placed in order, each against the robot and the
@@ -276,15 +288,8 @@ def _robot_start_goal(
 
 
 def _draw_attributes(state: CrowdState, b: int, h: int, rng: np.random.Generator) -> None:
-    """Radius, preferred speed, ORCA neighbour distance and v_max of human ``h`` (at creation/respawn)."""
-    cfg = state.config
-    state.radius[b, h] = rng.uniform(cfg.human_radius_min, cfg.human_radius_max)
-    state.v_pref[b, h] = rng.uniform(cfg.human_v_pref_min, cfg.human_v_pref_max)
-    state.neighbor_dist[b, h] = rng.uniform(cfg.neighbor_dist_min, cfg.neighbor_dist_max)
-    if state.rushing[b, h]:
-        state.v_pref[b, h] = cfg.rushing_speed
-    state.max_speed[b, h] = state.v_pref[b, h]
-    state.velocity[b, h] = 0.0
+    """:func:`_new_human` for human ``h`` of env ``b``, called from Python on the PCG64 view of ``rng``."""
+    _new_human(numba_rng(rng), h, *_attribute_args(state, b))
 
 
 def _others(state: CrowdState, b: int, exclude: np.ndarray, placed: np.ndarray) -> np.ndarray:

@@ -127,8 +127,20 @@ def _reference_circle_start(state, b, h, rng, placed):
     return ok
 
 
+def _reference_attributes(state, b, h, rng):
+    """Plain numpy statement of the attribute draws of a new human: the reference of ``sc._new_human``."""
+    cfg = state.config
+    state.radius[b, h] = rng.uniform(cfg.human_radius_min, cfg.human_radius_max)
+    state.v_pref[b, h] = rng.uniform(cfg.human_v_pref_min, cfg.human_v_pref_max)
+    state.neighbor_dist[b, h] = rng.uniform(cfg.neighbor_dist_min, cfg.neighbor_dist_max)
+    if state.rushing[b, h]:
+        state.v_pref[b, h] = cfg.rushing_speed
+    state.max_speed[b, h] = state.v_pref[b, h]
+    state.velocity[b, h] = 0.0
+
+
 def _python_circle_respawn(state, b, h, rng):
-    sc._draw_attributes(state, b, h, rng)
+    _reference_attributes(state, b, h, rng)
     _reference_circle_start(state, b, h, rng, np.ones(state.num_humans + 1, bool))
 
 
@@ -163,6 +175,23 @@ def test_numba_circle_samplers_match_the_python_reference():
     assert r1.random() == r2.random()
 
 
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.Philox])
+def test_python_samplers_draw_attributes_as_the_reference(bit_generator):
+    # The square/dense/groups samplers (Python) draw attributes through the Numba ``_new_human``: on the
+    # in-place PCG64 view, or with the Generator itself for any other bit generator. Both must consume the
+    # stream exactly as the plain numpy draws do.
+    state, *_ = make_core(1, seed=0, scenario="rushing")
+    a, b = copy.deepcopy(state), copy.deepcopy(state)
+    r1, r2 = np.random.Generator(bit_generator(5)), np.random.Generator(bit_generator(5))
+    for h in (0, 1, 7):  # 0 and 1 are rushing slots
+        sc._draw_attributes(a, 0, h, r1)
+        _reference_attributes(b, 0, h, r2)
+    for f in ("radius", "v_pref", "neighbor_dist", "max_speed", "velocity"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.v_pref[0, 0] == a.config.rushing_speed != a.v_pref[0, 7]
+    assert r1.random() == r2.random()  # same number of draws
+
+
 def test_goal_changes_every_5_seconds():
     state, rngs, urng, _ = make_core(1, seed=6)
     goals = [state.human_goal[0].copy()]
@@ -188,7 +217,7 @@ def test_numba_circle_reset_matches_the_python_reference():
     placed = np.zeros(21, bool)
     placed[20] = True
     for h in range(20):
-        sc._draw_attributes(b, 0, h, r2)
+        _reference_attributes(b, 0, h, r2)
         assert _reference_circle_start(b, 0, h, r2, placed)
         placed[h] = True
     for f in ("position", "goal", "radius", "v_pref", "neighbor_dist", "max_speed", "velocity"):
