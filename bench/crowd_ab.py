@@ -2,10 +2,10 @@
 
 On a machine shared with other jobs single benchmark runs swing by ±15 %, so before/after claims come from
 this script: each round runs the ``bench/crowd_hotpath.py`` blocks (PettingZoo env, ``metrics=True``,
-batched core at B = 1, 64, 256; ``reset:<scenario>`` / ``respawn:<scenario>``: calls per second of one
-scenario sampler, e.g. ``reset:square``) once in a subprocess importing checkout A, then once importing
-checkout B, and it reports the median over rounds of the per-CPU-second rates (``time.process_time``) and
-the wall rates.
+batched core at B = 1, 64, 256; ``reset:<scenario>`` / ``respawn:<scenario>`` / ``attributes:<scenario>``:
+calls per second of one scenario sampler, e.g. ``reset:square``) once in a subprocess importing checkout A,
+then once importing checkout B, and it reports the median over rounds of the per-CPU-second rates
+(``time.process_time``) and the wall rates.
 
 A checkout is a directory whose ``crowdgrid`` entry is the package root (the repo root is the package root,
 so make one with ``git worktree add /tmp/ab/base <rev> && mkdir /tmp/ab/basepkg &&

@@ -138,9 +138,10 @@ def vector_block(batch: int) -> Callable[[], int]:
 
 
 def sampler_block(scenario: str, what: str) -> Callable[[], int]:
-    """Calls of one scenario sampler on one env (``scenarios.reset_env``, or ``respawn`` with every human at
-    its goal so each one is re-created; the unit is calls, not env-steps): the reset/respawn cost that the
-    step benches dilute over whole episodes."""
+    """Calls of one scenario sampler on one env (``scenarios.reset_env``; ``respawn`` with every human at its
+    goal so each one is re-created; ``attributes``: the attribute draws of one human, as the Python samplers
+    make them; the unit is calls, not env-steps): the reset/respawn cost that the step benches dilute over
+    whole episodes."""
     from crowdgrid.envs import scenarios, sim
     from crowdgrid.envs.config import CrowdConfig
 
@@ -159,8 +160,14 @@ def sampler_block(scenario: str, what: str) -> Callable[[], int]:
             state.goal[0, :N] = state.position[0, :N]
             scenarios.respawn(state, 0, rng)
 
+    elif what == "attributes":
+        humans = iter(range(10**9))
+
+        def call() -> None:
+            scenarios._draw_attributes(state, 0, next(humans) % N, rng)
+
     else:
-        raise ValueError(f"what must be 'reset' or 'respawn', got {what!r}")
+        raise ValueError(f"what must be 'reset', 'respawn' or 'attributes', got {what!r}")
 
     def block(k: int = 50) -> int:
         for _ in range(k):
