@@ -2,7 +2,7 @@
 
 Reference: Trautman, Ma, Murray and Krause, *Robot Navigation in Dense Human Crowds: the Case for
 Cooperation*, ICRA 2013, §V-B.4 ("Reactive Navigation", after Fox, Burgard and Thrun's dynamic window
-approach, IEEE RAM 1997); spec ``uncertainty_and_safety.md`` §6.
+approach, IEEE RAM 1997).
 
 The robot only moves forward along the unit vector u to its goal. Each step it considers the constant-speed
 profiles v ∈ {0, Δv, …, v_pref} (Δv = ``speed_step`` = 0.1 m/s; the seed's slow robot used 0–0.3 m/s in
@@ -11,8 +11,8 @@ constant velocity, checks ‖p_r + v u τ − p̂_h(τ)‖ ≥ r_r + r_h + ``mar
 and drives the fastest profile that passes every check, or stops if none does. A speed that would overshoot
 the goal within one step is capped at ‖g − p_r‖/Δt (the profile is still checked at its grid speed).
 
-Deviation: the spec allows the humans' GP mean or CV; this planner uses CV (the world view's velocity,
-which equals the last step's displacement over Δt).
+Deviation: the humans may be predicted by their GP mean or CV; this planner uses CV (the world view's
+velocity, which equals the last step's displacement over Δt).
 """
 
 from __future__ import annotations

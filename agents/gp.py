@@ -1,4 +1,4 @@
-"""Gaussian-process trajectory model of the IGP planners (Trautman et al., ICRA 2013, §III; spec §6).
+"""Gaussian-process trajectory model of the IGP planners (Trautman et al., ICRA 2013, §III).
 
 One GP per agent and per coordinate over time τ [s] (τ = 0 is now; history at τ ≤ 0), in coordinates
 relative to the agent's current position, with the kernel
@@ -7,7 +7,7 @@ relative to the agent's current position, with the kernel
 
 plus observation noise σ_n² on the training points. The posterior on test times τ_* is
 m = Σ_*ᵀ(Σ + D)⁻¹z and C = K_** − Σ_*ᵀ(Σ + D)⁻¹Σ_* with D = diag(noise variances) (σ_n² for observed
-positions; the robot's goal pseudo-observation has its own), by Cholesky with 10⁻⁶ jitter. The spec writes
+positions; the robot's goal pseudo-observation has its own), by Cholesky with 10⁻⁶ jitter. IGP's kernel has
 the noise both in the kernel (σ_n²·1{τ = τ'}) and as "+ σ_n²I"; it is added once, on the training points;
 C is the covariance of the latent trajectory f (no noise at test times). Both coordinates share the
 covariance, so a factorisation serves the x and y means together, and agents observed at the same times

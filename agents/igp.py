@@ -3,7 +3,7 @@
 
 Reference: Trautman, Ma, Murray and Krause, *Robot Navigation in Dense Human Crowds: the Case for
 Cooperation*, ICRA 2013 (§III: the IGP density, eq. (1)–(3), its multiple-goal extension mgIGP, and §V-B.1
-the non-cooperative planner "mgGP"); spec ``uncertainty_and_safety.md`` §6.
+the non-cooperative planner "mgGP").
 
 **GP model** (:mod:`crowdgrid.agents.gp`): one GP per agent and coordinate over τ, relative to the agent's
 current position, fed with its last H = 8 positions (kept here from the world views; a human's history is
@@ -34,7 +34,7 @@ by the robot's plan and N_r = 500 robot samples; the robot sample maximising
 log mean_m Π_{h,τ}(1 − α exp(−‖F_r[l,τ] − F_h[m,h,τ]‖²/(2h²))) is executed. As in the seed ("mgGP") its
 humans use the goal mixture by default (``goal_mixture=True``).
 
-Budget (spec): ≤ 50 ms per call on one core at 20 humans (``bench/planner_timing.py`` measures it).
+Budget: ≤ 50 ms per call on one core at 20 humans (``bench/planner_timing.py`` measures it).
 """
 
 from __future__ import annotations

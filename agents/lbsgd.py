@@ -34,7 +34,7 @@ Deviations and additions (all documented, none changes the rule above when it al
   compound to 1/32).
 * Static obstacles (``WorldView.obstacles``) are not constraints of this controller.
 
-Honesty note (spec): the theory assumes fixed functions with known, bounded noise; the humans move and
+Honesty note: the theory assumes fixed functions with known, bounded noise; the humans move and
 ignore the robot, so this is a log-barrier *heuristic* with no real safety guarantee.
 """
 
@@ -160,7 +160,7 @@ def lbsgd_iterations(
 
 
 class LBSGDController:
-    """The LB-SGD controller of the module docstring (spec ``uncertainty_and_safety.md`` §5(a)).
+    """The LB-SGD controller of the module docstring.
 
     Args:
         eta: barrier weight η.

@@ -11,11 +11,11 @@ References:
     static obstacles as VO^τ_{A|O} of line segments, without reciprocity.
     RVO2 Library 2.0 (https://gamma.cs.unc.edu/RVO2/), ``Agent::computeNewVelocity``, ``linearProgram1-3``,
     ``KdTree::buildObstacleTreeRecursive`` / ``queryObstacleTreeRecursive``: the construction below is a
-    line-by-line port of these (float64 instead of RVO2's float32, same ε = 10⁻⁵), as specified in
-    ``crowd.md`` §6.1 (steps 1–7 there map onto the functions below: neighbours → ``_orca_env``, agent
-    line → ``_agent_line``, obstacle lines → ``_obstacle_lines``, LP1–LP3 → ``_lp1``/``_lp2``/``_lp3``).
+    line-by-line port of these (float64 instead of RVO2's float32, same ε = 10⁻⁵): neighbours → ``_orca_env``,
+    agent line → ``_agent_line``, obstacle lines → ``_obstacle_lines``, LP1–LP3 →
+    ``_lp1``/``_lp2``/``_lp3``.
 
-Semantics (``crowd.md`` §6.1):
+Semantics:
 
 * inflated radius r̂_i = r_i + 0.01 + s with s = ``safety_space`` (``group_safety_space`` for the pair when
   both agents share a group id ≥ 0); obstacles use r̂_i with ``safety_space``;
@@ -50,7 +50,7 @@ Performance: the kernel is serial per env (no allocation in the agent loop); :fu
 ground-truth rollout) can call :func:`orca_kernel_serial` directly, skipping Python dispatch (≈ 3–6 µs per
 call for this many arguments) and input checks; ``bench/orca_kernel.py`` measures all three call paths.
 
-``yields=False`` (rushing humans, §6.4) builds no agent lines for that agent (obstacle lines are kept), so it
+``yields=False`` (rushing humans) builds no agent lines for that agent (obstacle lines are kept), so it
 walks at its preferred velocity clipped to v_max. Rows with ``compute=False`` are returned unchanged.
 """
 

@@ -3,7 +3,7 @@
 Both implement :class:`crowdgrid.agents.protocols.RobotPlanner` and act on the privileged
 :class:`~crowdgrid.agents.protocols.WorldView` (ground-truth positions and velocities), seeing only the
 humans flagged ``human_visible`` (inside the sensor range), as CrowdNav's ``orca`` and ``social_force``
-robot policies do (``crowd.md`` §6.5):
+robot policies do:
 
 * :class:`ORCARobot` — ORCA (van den Berg et al., ISRR 2009; :mod:`crowdgrid.agents.orca`) with the robot as
   the only computed agent: inflated radius r̂ = r + 0.01 + 0.15 = 0.46 m for r = 0.3 m, v_max = v_pref,
@@ -69,8 +69,8 @@ REFERENCE_OPTIONS: dict[str, dict[str, object]] = {
 }
 """Planner options that reproduce the reference robots (CrowdNav++ / GenSafeNav ``ORCA`` and
 ``social_force`` on ``last_human_states``): ``make_planner(name, **REFERENCE_OPTIONS[name])``. Not the
-defaults: spec ``crowd.md`` §6.5 has the robots act on the visible humans, and frozen radii are a defect
-(like spec §9's quirks) kept only to compare with the paper's Tables I–II."""
+defaults: the robots act on the visible humans, and frozen radii are a reference defect kept only to
+compare with the paper's Tables I–II."""
 PLACEHOLDER_POSITION = (15.0, 15.0)
 """CrowdNav++'s position [m] for a human not seen since reset (``update_last_human_states``, reset branch)."""
 PLACEHOLDER_RADIUS = 0.3

@@ -1,10 +1,10 @@
 """Social-force pedestrian models, batched over B envs, in Numba.
 
-Two models (``crowd.md`` §6.2) and the Moussaïd group terms (§6.3):
+Two models and the Moussaïd group terms (Moussaïd et al., PLoS ONE 2010):
 
 ``model="sf"`` — the CrowdNav variant (Chen et al., "Crowd-robot interaction", ICRA 2019, code
 ``crowd_nav/policy/social_force``; kept by CrowdNav++ and GenSafeNav), an explicit Euler step of
-Helbing & Molnár's force balance with an exponential isotropic repulsion (``crowd.md`` §6.2 (a))::
+Helbing & Molnár's force balance with an exponential isotropic repulsion::
 
     Δv_i = dt · [ KI (v_des,i − v_i) + Σ_j A exp((r_i + r_j − d_ij) / B) (p_i − p_j) / d_ij ]
     v_des,i = v_pref,i · unit(g_i − p_i)          (0 at the goal; not capped by the human speed cap)
@@ -17,7 +17,7 @@ with A = 2 m/s², B = 1 m, KI = 1 s⁻¹. The sum runs over the perceived agents
 (v₀ e − v)/τ with τ = 0.5 s; the repulsive potential V_ab(b) = V₀ exp(−b/σ) with the elliptical
 2b = √((‖r_ab‖ + ‖r_ab − Δt v_b e_b‖)² − (Δt v_b)²), V₀ = 10 m²/s² (CrowdNav's value), σ = 0.3 m, force
 f_ab = −∇_{r_ab} V_ab (analytic gradient here); the field-of-view weight w = 1 when the other is within ±50°
-of the desired direction e_a (``crowd.md`` §6.2; HM95 uses 2φ = 200°, i.e. ±100°), c = 0.5 outside; and
+of the desired direction e_a (our choice; HM95 uses 2φ = 200°, i.e. ±100°), c = 0.5 outside; and
 v ← v + Δt F, capped at 1.3 v₀ (v₀ = preferred speed). e_b is b's desired direction and v_b its current
 speed, as in the ``socialforce`` package (Kreiss) that CrowdNav wraps; Δt is the env step. Radii are not
 used (point pedestrians, as in HM95).
@@ -73,7 +73,7 @@ HM_V0 = 10.0
 HM_SIGMA = 0.3
 """HM95 repulsion range σ [m]."""
 HM_HALF_ANGLE_DEG = 50.0
-"""Half-angle of the HM field of view [deg] (``crowd.md`` §6.2)."""
+"""Half-angle of the HM field of view [deg] (HM95 uses 100°)."""
 HM_OUT_OF_VIEW = 0.5
 """HM weight c for others outside the field of view."""
 HM_SPEED_FACTOR = 1.3

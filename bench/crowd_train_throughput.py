@@ -1,8 +1,8 @@
 """Training throughput of the crowd presets on this machine: sampling and learning measured separately.
 
 For each B (sub-envs of the batched ``CrowdNavVectorEnv``) this builds the preset's PPO-Lagrangian (or PPO)
-algorithm with ``crowdgrid.policies.train.build_config`` (0 remote runners, learner in the driver: RLlib guide
-§9), runs one warm-up iteration, then times ``--iters`` iterations of
+algorithm with ``crowdgrid.policies.train.build_config`` (0 remote runners, learner in the driver: the fastest
+layout on 2 cores), runs one warm-up iteration, then times ``--iters`` iterations of
 
 * sampling: ``env_runner.sample(num_timesteps=B x 30)`` (env step + module forward + connectors), and
 * learning: ``learner_group.update(...)`` on those episodes (cost GAE, ``num_epochs`` x minibatches),
@@ -13,7 +13,8 @@ learning, weight sync, the λ update and RLlib's metrics) and prints their media
 training throughput a run sees, and the figure the "vs seed" ratio uses.
 Peers measured side by side in the same process: the same preset through Gymnasium's ``SyncVectorEnv`` of
 single envs (``--peer-sync``, RLlib's default vectorisation) and, for reference, the seed's published
-training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a GPU; crowd spec §10).
+training throughput (GenSafeNav: ~488 env steps/s on 128 processes with GST on a GPU, from its
+training logs).
 
 Usage::
 

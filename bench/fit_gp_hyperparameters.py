@@ -1,4 +1,4 @@
-"""Fit the IGP planners' GP hyperparameters offline on simulated ORCA tracks (spec §6, "GP model").
+"""Fit the IGP planners' GP hyperparameters offline on simulated ORCA tracks (marginal likelihood, L-BFGS).
 
 Runs ``crowdgrid/CrowdNav-v0`` episodes with the ORCA reference robot, cuts every human track at respawns
 and episode ends, and takes windows of ``history + horizon`` = 16 consecutive positions (8 observed, 8 to

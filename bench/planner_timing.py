@@ -1,5 +1,5 @@
-"""CPU time per decision of the seed baseline planners at 20 humans (spec §6 budget: IGP ≤ 50 ms per call
-on one core).
+"""CPU time per decision of the seed baseline planners at 20 humans (budget: IGP ≤ 50 ms per call on one
+core).
 
 Replays ``--steps`` consecutive world views and observations of one ``crowdgrid/CrowdNav-v0`` episode
 (20 humans, the ORCA robot driving, ``sensor_range=100`` so that all 20 humans are visible) and times each

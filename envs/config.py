@@ -18,7 +18,7 @@ SCENARIOS: tuple[str, ...] = ("default", "rushing", "social_force", "groups", "s
 """Preset names accepted by :meth:`CrowdConfig.preset` and ``crowd_nav_v0.parallel_env(scenario=...)``."""
 
 DENSE_HALF_WIDTH = 4.0
-"""Half-width of the dense-crowd region Q = [-4, 4]^2 [m] (spec §1.3)."""
+"""Half-width of the dense-crowd region Q = [-4, 4]^2 [m] (64 m², the dense layout's area)."""
 DENSE_AREA = (2 * DENSE_HALF_WIDTH) ** 2
 """Area of Q [m^2] (64)."""
 
@@ -143,7 +143,8 @@ class CrowdConfig:
     scenario: str = "default"
     """Preset this config was built from (informational; one of :data:`SCENARIOS`)."""
     layout: str = "circle"
-    """Spawn/goal sampler: ``"circle"`` (circle crossing §1.1), ``"square"`` (§1.2) or ``"dense"`` (§1.3)."""
+    """Spawn/goal sampler: ``"circle"`` (CrowdNav circle crossing), ``"square"`` (CrowdNav square crossing)
+    or ``"dense"`` (uniform placement and waypoints in [-4, 4]^2, after Trautman et al. 2013)."""
     num_humans: int = 20
     """Number of simulated humans N (fixed per episode); ``layout="dense"`` needs round(64 density)."""
     density: float = 0.5
@@ -197,7 +198,8 @@ class CrowdConfig:
     human_v_pref_max: float = 1.5
     """Upper bound of the human preferred speed [m/s]."""
     human_pref_speed_cap: float | None = 1.0
-    """Cap on the ORCA preferred-velocity magnitude [m/s] (reference quirk 2); None uses each v_pref."""
+    """Cap on the ORCA preferred-velocity magnitude [m/s] (the reference's unit preferred velocity); None
+    uses each v_pref."""
     neighbor_dist_min: float = 5.0
     """Lower bound of the per-human ORCA neighbour distance U(min, max) [m]."""
     neighbor_dist_max: float = 10.0
@@ -219,11 +221,12 @@ class CrowdConfig:
     goal_change_noise: float = 0.5
     """Half-width of the goal-change noise ξ ~ U(-h, h)^2, scaled by v_pref [-]."""
     num_rushing: int = 0
-    """Number of "rushing" humans (fixed slots 0..n-1): 2 m/s, uncapped, do not yield (§6.4)."""
+    """Number of "rushing" humans (fixed slots 0..n-1): 2 m/s, uncapped, do not yield (our definition)."""
     rushing_speed: float = 2.0
     """Preferred and maximum speed of rushing humans [m/s]."""
     groups: bool = False
-    """Cohesive groups of 2–4 walking line-abreast to a shared goal (§6.3)."""
+    """Cohesive groups of 2–4 walking line-abreast to a shared goal (our definition,
+    :mod:`crowdgrid.agents.groups`)."""
     group_model: str = "orca"
     """Group motion: ``"orca"`` (ORCA + formation attraction) or ``"moussaid"`` (SF (a) + Moussaïd terms)."""
     group_gain: float = 1.0
@@ -239,7 +242,7 @@ class CrowdConfig:
     predict_steps: int = 5
     """Prediction horizon K [steps] in the observation (0 when ``predictor="none"``)."""
     obs_mode: str = "dict"
-    """``"dict"`` (CrowdNav++ keys) or ``"flat"`` (the 370-value vector, spec §3)."""
+    """``"dict"`` (CrowdNav++ keys) or ``"flat"`` (the 370 values of the dict keys, concatenated in order)."""
     padding_value: float = 15.0
     """Value of padded ``spatial_edges`` rows [m]."""
 
@@ -251,7 +254,7 @@ class CrowdConfig:
     aci_alpha: float = 0.1
     """Target miscoverage α of the conformal radii [-]."""
     aci_loss: str = "corrected"
-    """DtACI expert loss: ``"corrected"`` (1-α pinball) or ``"seed"`` (reference quirk 4)."""
+    """DtACI expert loss: ``"corrected"`` (1-α pinball) or ``"seed"`` (GenSafeNav's level-space sign)."""
     aci_mode: str = "sample"
     """DtACI output: ``"sample"`` (sampled expert, as the seed) or ``"mean"`` (weighted mean, no RNG)."""
     cost_comfort: float = 0.25
@@ -263,7 +266,8 @@ class CrowdConfig:
 
     # --- reward ---------------------------------------------------------------------------------------
     reward: str = "gensafenav"
-    """Reward table: ``"gensafenav"`` (default) or ``"crowdnavpp"`` (CrowdNav++ baseline, quirk 11)."""
+    """Reward table: ``"gensafenav"`` (default) or ``"crowdnavpp"`` (CrowdNav++'s,
+    whose discomfort and prediction terms GenSafeNav zeroes)."""
     success_reward: float = 10.0
     """Reward on reaching the goal."""
     collision_penalty: float = -20.0
@@ -277,7 +281,8 @@ class CrowdConfig:
 
     # --- misc -----------------------------------------------------------------------------------------
     faithful: bool = False
-    """Restore the reference quirks marked ✔ in spec §9 (start noise U(0, 2)^2)."""
+    """Restore the reference's positive-only circle-crossing start noise U(0, 2)^2 (default U(-1, 1)^2): the
+    one reference defect fixed by default whose effect on results is unmeasured."""
     metrics: bool = False
     """Emit the ITR/SD metric probes in infos (ground-truth rollouts, ≈ 5× the human-model work)."""
     num_human_agents: int = 0
@@ -512,12 +517,13 @@ class CrowdConfig:
 
     @classmethod
     def preset(cls, scenario: str = "default", **overrides: Any) -> CrowdConfig:
-        """Config of a named scenario (spec §7), with ``overrides`` applied on top.
+        """Config of a named scenario, with ``overrides`` applied on top.
 
         * ``"default"`` – 20 ORCA humans, circle crossing (Table I, in distribution).
         * ``"rushing"`` – 16 ORCA humans + 4 rushing humans (2 m/s, uncapped, no yielding; our definition).
         * ``"social_force"`` – 20 humans with the CrowdNav social-force model (A = 2, B = 1, KI = 1).
-        * ``"groups"`` – ORCA humans in cohesive groups of 2–4 (our definition, §6.3).
+        * ``"groups"`` – ORCA humans in cohesive groups of 2–4 (our definition,
+          :mod:`crowdgrid.agents.groups`).
         * ``"square"`` – CrowdNav square crossing, W = 10 m.
         * ``"dense"`` – round(64 ρ) humans wandering in [-4, 4]^2 (ρ = ``density``, default 0.5), fixed radius
           0.3 m, ORCA safety space 0.05 m, robot (-3, 0) → (3, 0), humans see the robot, no goal changes.

@@ -1,4 +1,4 @@
-"""Online and split conformal prediction (companion spec ``uncertainty_and_safety.md`` §2–§3, §8).
+"""Online and split conformal prediction: ACI, DtACI, score-space DtACI, quantile tracker, split CP.
 
 References:
 
@@ -11,11 +11,11 @@ References:
   Series Prediction*, NeurIPS 2023.
 * Split conformal with the Beta (PAC, training-conditional) correction: Vovk 2012; CPNAV's usage.
 
-Deviation from the seed code (spec §9 row 4): the score-space expert loss is the (1 − α) pinball loss
+Deviation from the seed code: the score-space expert loss is the (1 − α) pinball loss
 ``(1−α)·max(u, 0) + α·max(−u, 0)`` by default; ``loss="seed"`` restores GenSafeNav's level-space sign.
 
-No maintained library implements these for raw score streams (spec §8), hence this module. Everything random
-takes an explicit ``np.random.Generator``.
+No maintained library implements these for raw score streams (MAPIE and TorchCP tie ACI to their own
+estimators), hence this module. Everything random takes an explicit ``np.random.Generator``.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def window_quantile(window: np.ndarray, p: float) -> float:
 
 
 def pinball_loss(beta: np.ndarray | float, theta: np.ndarray | float, alpha: float) -> np.ndarray:
-    """Level-space pinball loss ℓ(β, θ) = α(β − θ) − min(0, β − θ) (DtACI, spec §2.2)."""
+    """Level-space pinball loss ℓ(β, θ) = α(β − θ) − min(0, β − θ) (DtACI, Gibbs & Candès 2024)."""
     d = np.asarray(beta, dtype=np.float64) - np.asarray(theta, dtype=np.float64)
     return alpha * d - np.minimum(0.0, d)
 
@@ -123,7 +123,7 @@ class ACI:
     is empty); α_{t+1} = α_t + γ(α − err_t), unclipped. With ``momentum`` (e.g. 0.95) the update uses the
     normalised Σ_s w_s err_s, w_s ∝ momentum^{t−s}, in place of err_t.
 
-    Guarantee (spec §2.1, any sequence): |(1/T)Σ err_t − α| ≤ (max(α_1, 1−α_1) + γ)/(γT).
+    Guarantee (Gibbs & Candès 2021, any sequence): |(1/T)Σ err_t − α| ≤ (max(α_1, 1−α_1) + γ)/(γT).
     """
 
     def __init__(
@@ -439,7 +439,7 @@ class ScoreSpaceDtACI:
 
 
 def beta_adjusted_alpha(n: int, alpha: float, delta: float) -> tuple[float, int, int]:
-    """Training-conditional (PAC) split-conformal level (spec §3): returns (α̂, v, k).
+    """Training-conditional (PAC) split-conformal level (Vovk 2012): returns (α̂, v, k).
 
     Largest v ∈ {1..n} with Beta⁻¹(δ; n+1−v, v) ≥ 1 − α; α̂ = v/(n+1) and k = n + 1 − v, i.e. threshold
     q̂ = E_(k). δ is the failure probability. If no v qualifies, returns (0.0, 0, n + 1) (q̂ = ∞).
@@ -461,7 +461,7 @@ def beta_adjusted_alpha(n: int, alpha: float, delta: float) -> tuple[float, int,
 
 @dataclass(slots=True)
 class SplitConformal:
-    """Split conformal threshold on calibration scores E_i (spec §3).
+    """Split conformal threshold on calibration scores E_i.
 
     ``fit(E, alpha)`` (marginal): q̂ = E_(⌈(n+1)(1−α)⌉), +inf if that exceeds n. ``fit(E, alpha, delta)``
     (training-conditional, CPNAV): q̂ = E_(n+1−v) with v from :func:`beta_adjusted_alpha`, so that with

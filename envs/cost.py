@@ -1,6 +1,6 @@
 """Safety cost: intrusion into the humans' current and predicted uncertainty areas (GenSafeNav eqs. 7–10).
 
-Spec: ``crowd.md`` §4 and ``uncertainty_and_safety.md`` §4.1. For each visible human h:
+For each visible human h:
 
 * a circle at p_h of radius R_{h,0} = r_r + r_h + comfort (0.25 m);
 * circles at p̂_{h,j}, j = 1..K′ (K′ = 2), of radius R_{h,j} = r_r + r_h + r_{h,j} (valid predictions only),
@@ -11,7 +11,7 @@ d_t = max(0, max_{h,j}(R_{h,j} − ‖p_r − c_{h,j}‖)) [m] (a maximum, not a
 formula restricted to j = 0 (``cost_current``) and j ≥ 1 (``cost_predicted``); ``cost`` is their maximum.
 
 The caller evaluates it on the state returned by the step (the terminal state at episode end), never on an
-auto-reset state (the reference's quirk, spec §9 row 6).
+auto-reset state (the reference computed the terminal transition's cost on the auto-reset state).
 """
 
 from __future__ import annotations

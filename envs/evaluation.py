@@ -3,12 +3,13 @@
 :func:`evaluate` runs a scripted :class:`~crowdgrid.agents.protocols.RobotPlanner` (``act(obs, world_view)``)
 or any callable ``obs -> action`` (e.g. a deterministic RL policy) for ``episodes`` episodes per test seed and
 returns an :class:`EvaluationResult` with the per-episode :class:`~crowdgrid.envs.metrics.EpisodeRecord` list
-and the SR / CR / TR / NT / PL / ITR / SD summary (95 % intervals, spec ``crowd.md`` §5).
+and the SR / CR / TR / NT / PL / ITR / SD summary (95 % intervals; definitions in
+:mod:`crowdgrid.envs.metrics`).
 
-Protocol (spec §5): deterministic policy, 5 test seeds × 250 episodes (``protocol="paper"``). Episode ``i`` of
-test seed ``s`` is reset with the seed ``SeedSequence([s, i])`` derives (:func:`episode_seeds`), so every
-episode is reproducible on its own and results do not depend on the order of evaluation. The policy is reset
-with the same seed before each episode.
+Protocol (the seed paper's): deterministic policy, 5 test seeds × 250 episodes (``protocol="paper"``).
+Episode ``i`` of test seed ``s`` is reset with the seed ``SeedSequence([s, i])`` derives
+(:func:`episode_seeds`), so every episode is reproducible on its own and results do not depend on the order
+of evaluation. The policy is reset with the same seed before each episode.
 
 The crowd env with ``metrics=True`` records each episode itself (same :class:`EpisodeRecorder`) and hands
 the record over in ``infos["robot_0"]["episode_record"]``; that record is used when present. Otherwise
@@ -106,7 +107,7 @@ class EvaluationResult:
     env_steps: int = 0
     """Env steps taken."""
     nominal_density: float = math.nan
-    """``N / 64 m²`` for the ``dense`` layout (spec §5 reports it next to ρ̄), NaN otherwise [p/m²]."""
+    """``N / 64 m²`` for the ``dense`` layout (reported next to the measured ρ̄), NaN otherwise [p/m²]."""
 
     @property
     def summary(self) -> dict[str, Estimate]:

@@ -1,7 +1,7 @@
-"""A small learned trajectory predictor (companion spec ``uncertainty_and_safety.md`` §1), numpy at run time.
+"""A small learned trajectory predictor, numpy at run time.
 
 The seed (Yao et al., CoRL 2025) uses a Gumbel Social Transformer (Liu et al., ICRA 2023: 5 observed → 5
-predicted steps). We train our own small model (≈ 35 k parameters, ≤ 100 k per spec):
+predicted steps). We train our own small model (≈ 35 k parameters, within a 100 k budget):
 
 * ego encoder: MLP over the last 5 positions relative to the current one (unobserved entries padded with
   the earliest observation) plus the 5-entry observation mask → 64;

@@ -1,4 +1,4 @@
-"""Crowd-navigation evaluation metrics (spec ``crowd.md`` §5): SR, CR, TR, NT, PL, ITR, SD, ρ̄, unsafe runs.
+"""Crowd-navigation evaluation metrics: SR, CR, TR, NT, PL, ITR, SD, ρ̄ and the unsafe-run rate.
 
 Definitions follow Yao et al., *Towards Generalizable Safety in Crowd Navigation via Conformal Uncertainty
 Handling* (CoRL 2025, Tables I-II), which inherits them from CrowdNav++ (Liu et al., ICRA 2023); the crowd
@@ -16,7 +16,7 @@ ITR [%]        per episode ``100 · (#intrusion steps) / n``, averaged over epis
                outcome: success / collision / timeout, never as "danger") and
                ``min_{h,k} ‖p_r(t) − p^GT_{h,k}(t)‖ < 0.6 m`` for k = 1..5, where ``p^GT`` are the
                ground-truth future human positions rolled out with the human model from the returned state
-               (the env's ``sim.rollout_truth``). 0.6 m = r_r + a fixed 0.3 m human radius (spec §9 #12).
+               (the env's ``sim.rollout_truth``). 0.6 m = r_r + a fixed 0.3 m human radius (the reference's).
 SD [m]         mean of that minimum distance over all intrusion steps of all episodes, pooled.
 ρ̄ [p/m²]       per episode, the average over its steps of ``#{h: ‖p_h − p_r‖ ≤ 2.52 m} / 20 m²`` (IGP's
                20 m² workspace is a disc of radius √(20/π) = 2.523 m); averaged over episodes.
@@ -71,11 +71,11 @@ __all__ = [
 OUTCOMES = ("success", "collision", "timeout")
 """Episode outcomes; ``"timeout"`` is a truncation at the time limit."""
 ITR_THRESHOLD = 0.6
-"""Intrusion threshold [m]: robot radius 0.3 m + the reference's fixed 0.3 m human radius (spec §9 #12)."""
+"""Intrusion threshold [m]: robot radius 0.3 m + the reference's fixed 0.3 m human radius."""
 DENSITY_AREA = 20.0
 """IGP's workspace area [m²] for the local crowd density."""
 DENSITY_RADIUS = 2.52
-"""Radius [m] of the disc of area ≈ 20 m² around the robot in which humans are counted (spec §5)."""
+"""Radius [m] of the disc of area ≈ 20 m² around the robot in which humans are counted (IGP's)."""
 UNSAFE_DISTANCE = 1.0
 """IGP emergency-stop distance [m] (centre to centre)."""
 METRIC_COLUMNS = ("SR", "CR", "TR", "NT", "PL", "ITR", "SD")

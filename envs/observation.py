@@ -89,7 +89,8 @@ def flat_space(config: CrowdConfig) -> spaces.Box:
 
 
 def flatten_obs(obs: dict[str, np.ndarray], config: CrowdConfig | None = None) -> np.ndarray:
-    """Dict observation (leaves optionally with leading batch axes) → flat float32 vector(s) in spec order."""
+    """Dict observation (leaves optionally with leading batch axes) → flat float32 vector(s), keys in the
+    layout's order."""
     if config is not None:
         missing = [k for k in OBS_KEYS if k not in obs]
         if missing:
@@ -136,7 +137,7 @@ def unflatten_obs(flat: np.ndarray, config: CrowdConfig | None = None) -> dict[s
 def fill_observation(
     position, velocity, goal, radius, v_pref, visible, predictions, valid, conf, n_obs, pad, out
 ):  # pragma: no cover
-    """Write the flat observation rows (B, 10 + N_o(3K + 3)) in spec §3 order (see observation.py)."""
+    """Write the flat observation rows (B, 10 + N_o(3K + 3)) in the dict keys' order (module docstring)."""
     B, A = radius.shape
     N = A - 1
     K = conf.shape[2]

@@ -1,4 +1,4 @@
-"""Trajectory predictors for the crowd env (companion spec ``uncertainty_and_safety.md`` §1, ``crowd.md`` §3).
+"""Trajectory predictors for the crowd env: constant velocity, ground truth, none and the learned model.
 
 Every predictor maps the observed world-frame history of N humans to K future positions at steps of ``dt``:
 

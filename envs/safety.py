@@ -1,4 +1,4 @@
-"""Safety-Gymnasium-style 6-tuple views of crowdgrid envs (companion spec §8).
+"""Safety-Gymnasium-style 6-tuple views of crowdgrid envs.
 
 crowdgrid's envs keep the standard 5-tuple and put the safety cost in ``info["cost"]`` (Safety-Gymnasium's
 ``calculate_cost`` convention, as its converter does). These thin wrappers return the cost as its own slot:

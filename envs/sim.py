@@ -72,7 +72,7 @@ EVENTS: tuple[str, ...] = ("none", "danger", "timeout", "success", "collision")
 EVENT_NONE, EVENT_DANGER, EVENT_TIMEOUT, EVENT_SUCCESS, EVENT_COLLISION = range(5)
 
 ITR_DISTANCE = 0.6
-"""ITR intrusion threshold [m]: r_r + a fixed 0.3 m human radius (spec §5, §9 #12)."""
+"""ITR intrusion threshold [m]: r_r + a fixed 0.3 m human radius (the reference's ITR)."""
 ITR_STEPS = 5
 """Ground-truth horizon of the ITR probe [steps]."""
 _CROWDNAVPP_HUMAN_RADIUS = 0.3  # CrowdNav++'s fixed human radius in its predicted-collision term [m]
@@ -230,8 +230,8 @@ def human_velocities(
 ) -> np.ndarray:
     """New velocities (B, A, 2) of all agents from the state at t (rows with ``compute=False`` unchanged).
 
-    ORCA (§6.1) with groups (§6.3) and rushing humans (§6.4), or social force (§6.2) (with the Moussaïd
-    group terms for ``group_model="moussaid"``), via the kernels of
+    ORCA (RVO2 semantics) with groups and rushing humans, or social force (CrowdNav's or Helbing–Molnár's;
+    with the Moussaïd group terms for ``group_model="moussaid"``), via the kernels of
     :mod:`crowdgrid.agents.orca` / :mod:`crowdgrid.agents.social_force`. ``plan``: the config's
     :class:`~crowdgrid.envs.plan.StepPlan` (built here when None).
     """
@@ -285,7 +285,7 @@ def rollout_truth(state: CrowdState, steps: int = ITR_STEPS) -> np.ndarray:
 
     From the current (returned) state, with no goal changes or respawns; the robot keeps its current velocity
     (it only matters when ``robot_visible``: otherwise the humans do not perceive it). API-driven humans keep
-    their velocity too. Used by the ``truth`` predictor and the ITR metric (spec §5). ``state`` is unchanged.
+    their velocity too. Used by the ``truth`` predictor and the ITR metric. ``state`` is unchanged.
     """
     s = state
     N = s.num_humans
@@ -481,7 +481,7 @@ def step(
     uncertainty_rng: np.random.Generator | None = None,
     obs_out: np.ndarray | None = None,
 ) -> StepResult:
-    """Advance every env by one step (spec §2 order); envs in ``reset_envs`` are reset instead.
+    """Advance every env by one step (steps 1–7 of the module docstring); ``reset_envs`` are reset instead.
 
     Args:
         state: the batch state, modified in place.

@@ -3,7 +3,7 @@
 Runs :func:`crowdgrid.agents.planners.make_planner` ``"orca"`` and ``"sf"`` for ``episodes`` episodes in
 distribution and under each OOD preset (``rushing``, ``social_force``, ``groups``) with
 :func:`crowdgrid.envs.evaluation.evaluate`, prints SR / CR / TR / NT / PL / ITR / SD with 95 % intervals next
-to the paper's rows (Yao et al., CoRL 2025, Tables I-II = spec ``crowd.md`` §10), and writes
+to the paper's rows (Yao et al., CoRL 2025, Tables I-II), and writes
 ``runs/crowd_baselines/baselines{_faithful}{_reference}.md`` and ``.csv``.
 
 ``--reference`` builds the planners with :data:`crowdgrid.agents.planners.REFERENCE_OPTIONS` (the
@@ -11,13 +11,13 @@ CrowdNav++ robots on ``last_human_states``, ORCA with frozen simulator radii). T
 per episode, the distance from the robot's final position to the next episode's start (the last episode
 wraps to the first): CrowdNav++'s ``test.py`` sums ``‖last_pos − obs.robot_node[:2]‖`` after every step of
 an auto-resetting vector env, so its final term is that jump; compare the paper's PL with ``PL+jump``
-(see ``tools/crowd_baseline_hypotheses.py``). The parity table checks spec §8.5's ±4 points on
-SR / CR / TR.
+(see ``tools/crowd_baseline_hypotheses.py``). The parity table checks |ours − paper| ≤ 4 points
+on SR / CR / TR for the ORCA and SF robots.
 
 Usage::
 
     python examples/crowd_baselines.py                      # 500 episodes per setting (2 seeds x 250)
-    python examples/crowd_baselines.py --faithful           # reference quirks on (spec §9)
+    python examples/crowd_baselines.py --faithful           # the reference's start noise U(0, 2)^2
     python examples/crowd_baselines.py --protocol paper     # 5 seeds x 250 = 1250 episodes
     python examples/crowd_baselines.py --protocol paper --faithful --reference   # the reference robots
     python examples/crowd_baselines.py --episodes 20 --seeds 0 --settings default   # quick look
@@ -74,7 +74,7 @@ class Args:
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     """Planners to run."""
     faithful: bool = False
-    """Restore the reference quirks (spec §9)."""
+    """Restore the reference's positive-only start noise (``CrowdConfig.faithful``)."""
     reference: bool = False
     """Planners with :data:`crowdgrid.agents.planners.REFERENCE_OPTIONS`."""
     itr_horizons: bool = False
@@ -129,7 +129,7 @@ class PathTracker:
 
 
 def parity_row(setting: str, method: str, res: EvaluationResult) -> dict[str, object]:
-    """Spec §8.5: |ours − paper| ≤ 4 points on SR, CR and TR."""
+    """Parity with the paper: |ours − paper| ≤ 4 points on SR, CR and TR."""
     summary = res.summary
     row: dict[str, object] = {"setting": SETTINGS[setting][0], "method": METHODS[method]}
     ok = True
@@ -152,9 +152,9 @@ def paper_row(setting: str, method: str) -> dict[str, object]:
 
 
 def itr_by_horizon(args: Args) -> None:
-    """ITR [%] and SD [m] per single horizon step k (and for any k = 1..5, the spec's definition).
+    """ITR [%] and SD [m] per single horizon step k (and for any k = 1..5, the paper's definition).
 
-    Same episodes and seeds as :func:`evaluate`; the spec's rule (non-final steps, 0.6 m) with only the k-th
+    Same episodes and seeds as :func:`evaluate`; the paper's rule (non-final steps, 0.6 m) with only the k-th
     ground-truth future position of each human. Shows how strongly ITR depends on the horizon.
     """
     import numpy as np
@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> list[EvaluationResult]:
         "SR/CR/TR/ITR in %, NT in s, PL and SD in m. PL+jump: PL as the reference's test loop sums it "
         "(compare with the paper's PL).\n\n"
     )
-    table += "\nSpec §8.5 parity (ours − paper, points):\n\n" + metrics_table(parity)
+    table += "\nParity with the paper (ours − paper, points; target ±4):\n\n" + metrics_table(parity)
     extra_rows = [
         {"env": r.env, "method": r.policy, "density": r.summary["density"], "unsafe": r.summary["unsafe"]}
         for r in results

@@ -6,7 +6,7 @@ For each density ρ in ``--densities`` (default 0.1, 0.2, …, 1.0 people/m²) i
 (−3, 0) → (3, 0), humans see the robot) with :func:`crowdgrid.envs.evaluation.evaluate` on the same episode
 seeds for every method, and reports
 
-* the unsafe-run rate [%] (IGP's measure, spec ``crowd.md`` §5: a collision, or a step with a human closer
+* the unsafe-run rate [%] (IGP's measure: a collision, or a step with a human closer
   than 1 m while nobody opens the gap; Wilson 95 % interval);
 * the time to goal NT [s] over successful runs (Student-t 95 % interval; the time limit when none succeeds);
 * SR / CR / TR [%], the measured local density ρ̄ [p/m²] and the planner's decisions per second (CPU time).

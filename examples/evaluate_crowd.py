@@ -2,9 +2,9 @@
 
 Runs :func:`crowdgrid.policies.evaluate.evaluate_policy` (the harness: same episode seeds for every policy,
 SR/CR/TR/NT/PL/ITR/SD with 95 % CIs) for every (env, policy) pair, prints and writes one table
-(``<output>/evaluation.md`` / ``.csv``) next to the seed paper's Table I/II rows (crowd spec §10), and, with
-``--curves``, draws the learning curves (return, success, cost, λ against env steps) of the training runs
-written by ``examples/train_crowd.py`` to ``<output>/learning_curves.png``.
+(``<output>/evaluation.md`` / ``.csv``) next to the seed paper's Table I/II rows (Yao et al., CoRL 2025),
+and, with ``--curves``, draws the learning curves (return, success, cost, λ against env steps) of the
+training runs written by ``examples/train_crowd.py`` to ``<output>/learning_curves.png``.
 
 Example (the shipped results)::
 
@@ -27,7 +27,7 @@ ENVS = {
     "crowdgrid/CrowdNavGroups-v0": "groups",
 }
 
-# Seed paper (Yao et al., CoRL 2025) Tables I-II, 1250 episodes, SR mean over 3 seeds (crowd spec §10).
+# Seed paper (Yao et al., CoRL 2025) Tables I-II, 1250 episodes, SR mean over 3 seeds.
 PAPER = {
     "in-dist.": {"Ours w/ CV": (96.03, 3.73, 0.24, 17.88, 24.51, 2.40, 0.45),
                  "RL w/o ACI": (92.67, 7.33, 0.00, 12.89, 19.42, 10.62, 0.39),

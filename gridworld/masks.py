@@ -3,7 +3,7 @@
 The step kernel validates the robot's action with :func:`robot_mask_bits`, the very function that fills
 the observation's ``action_mask``, so masks and dynamics cannot disagree.
 
-Robot (spec 3): a move is masked when its target cell is outside the grid or holds a wall, the object, the
+Robot: a move is masked when its target cell is outside the grid or holds a wall, the object, the
 obstacle or the human; ``connect`` is masked unless the object is 4-adjacent. Once connected (transport
 task) only ``connect`` (= hold) is legal. Exposed human / obstacle agents: a move is masked when the target
 holds a wall, the object or another item; action 4 (stay) is always legal.

@@ -1,10 +1,10 @@
-"""Batched core of the construction-site grid world: every rule of the spec, over B envs in arrays.
+"""Batched core of the construction-site grid world: every rule of the world, over B envs in arrays.
 
 Pure numpy + Numba (no PettingZoo / Gymnasium / Ray). The PettingZoo env, the single-agent Gymnasium env
 and the VectorEnv are thin shells over :class:`GridCore` (the PettingZoo env is B = 1), so there is one
 implementation of the rules.
 
-Step (spec 3-5), all proposals from the state at the start of the step:
+Step (masks, dynamics, rewards), all proposals from the state at the start of the step:
 
 1. Robot: the action is checked against :func:`~crowdgrid.gridworld.masks.robot_mask_bits`; a masked
    action is an illegal *masked move* (robot stays).

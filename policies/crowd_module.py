@@ -3,7 +3,7 @@
 Structure (Liu et al., *Intention Aware Robot Crowd Navigation with Attention-Based Interaction Graph*,
 ICRA 2023, "CrowdNav++"; used with conformal inputs by Yao et al., CoRL 2025, "GenSafeNav", Fig. 1):
 
-1. **Human rows.** Row i of ``spatial_edges`` holds p_h - p_r and p̂_{h,k} - p_r for k = 1..K (crowd spec §3);
+1. **Human rows.** Row i of ``spatial_edges`` holds p_h - p_r and p̂_{h,k} - p_r for k = 1..K;
    with ``use_radii`` the K DtACI radii of ``conformity_scores`` are appended (``rl_aci`` / ``ours``), and
    with ``use_predictions=False`` only the current relative position is kept. Each row goes through an MLP
    (``human_hiddens`` then ``embed_dim``, ReLU).
@@ -16,8 +16,8 @@ ICRA 2023, "CrowdNav++"; used with conformal inputs by Yao et al., CoRL 2025, "G
 5. **Heads** on the GRU output: the actor (a diagonal Gaussian over (v_x, v_y): mean from an MLP, log-std a
    state-independent parameter, fixed by default as in the seed: std 1) and the reward critic share the trunk,
    as in GenSafeNav.
-6. **Cost critic** (``cost_critic="separate"``, default; uncertainty spec §4.2 "a separate network, no shared
-   trunk"): its own human-row MLP, robot MLP and robot-human attention (stateless: the intrusion cost is a
+6. **Cost critic** (``cost_critic="separate"``, default; the seed's: a separate network, no shared
+   trunk): its own human-row MLP, robot MLP and robot-human attention (stateless: the intrusion cost is a
    function of the current rows), then an MLP to a scalar. ``cost_critic="shared"`` puts a head on the GRU
    output instead (cheaper, not the seed's structure).
 
@@ -30,8 +30,8 @@ They are smaller than the seed's (GRU 128 with 256-wide edge embeddings), for CP
 Observations arrive as a dict of float32 tensors with a leading ``[B, T]`` in training, and ``[B, T]`` or
 just ``[B]`` at inference (outputs follow: ``build_config`` skips RLlib's per-item time-rank connectors on
 the env runner for this module, see ``INFERENCE_WITHOUT_TIME_RANK``). Training minibatches are RLlib's
-zero-padded sequences; the encoders run on the real rows only (``_encode``). The module is stateful per the
-RLlib guide §6: ``get_initial_state()`` returns ``{"h": zeros(gru_hidden)}``, ``_forward`` reads
+zero-padded sequences; the encoders run on the real rows only (``_encode``). The module is stateful in
+RLlib's sense: ``get_initial_state()`` returns ``{"h": zeros(gru_hidden)}``, ``_forward`` reads
 ``Columns.STATE_IN`` and writes ``Columns.STATE_OUT``; ``model_config["max_seq_len"]`` sets the training
 chunk length; keep it ≥ the rollout fragment + 1 (default 31 for the seed's 30-step rollouts: RLlib appends
 a bootstrap row to every chunk, and a 31-row chunk with ``max_seq_len=30`` would be split into two padded
@@ -191,7 +191,7 @@ class _RobotHumanEncoder(nn.Module):
 
 
 def _dict_space_from_flat(size: int, n_rows: int) -> gym.spaces.Dict:
-    """The Dict layout of a flat crowd observation of ``size`` = 10 + N_o(3K + 3) values (spec §3 order)."""
+    """The Dict layout of a flat crowd observation of ``size`` = 10 + N_o(3K + 3) values (keys in order)."""
     k3 = (size - 10) / n_rows - 3
     if size <= 10 or k3 < 0 or k3 != int(k3) or int(k3) % 3:
         raise ValueError(f"flat observation size {size} is not 10 + {n_rows}(3K + 3) for an integer K")

@@ -2,7 +2,7 @@
 
 Registered into :data:`crowdgrid.policies.presets.PRESETS` on import (``get_preset`` imports this module
 lazily). All use :class:`crowdgrid.policies.crowd_module.CrowdAttentionGRUModule` and robot-only training
-through the batched ``CrowdNavVectorEnv`` (RLlib guide §13):
+through the batched ``CrowdNavVectorEnv`` (``gym_env_vectorize_mode="vector_entry_point"``):
 
 =================== ========= ===================== ====================== ======================
 preset              predictor policy sees radii     algorithm              paper row

@@ -3,7 +3,7 @@
 A *policy* is anything with ``reset(seed=None)`` and ``act(observation)`` (grid world, e.g.
 :class:`crowdgrid.gridworld.baselines.ShortestPathRobot`) or ``act(observation, world)`` (crowd planners,
 :class:`crowdgrid.agents.protocols.RobotPlanner`). :class:`ModulePolicy` wraps the robot's RLModule loaded
-alone from a checkpoint (spec ``rllib.md`` §7) and acts greedily (argmax of the masked logits; the
+alone from a checkpoint (``RLModule.from_checkpoint``) and acts greedily (argmax of the masked logits; the
 deterministic mean, rescaled to the Box bounds, for continuous actions); stateful modules carry their state.
 
 Episode ``k`` of base seed ``s`` is reset with the seed :func:`crowdgrid.envs.evaluation.episode_seeds`

@@ -1,7 +1,6 @@
 """The Lagrange multiplier of PPO-Lagrangian: settings, validation and update rules (numpy only, no Ray).
 
-Update rules (spec ``uncertainty_and_safety.md`` §4.2), from J_c, the mean undiscounted episode cost, and the
-cost limit d:
+Update rules, from J_c, the mean undiscounted episode cost, and the cost limit d:
 
 * ``lambda_optimizer="sgd"``: λ ← λ + η_λ (J_c − d);
 * ``"adam"`` (seed, OmniSafe ``common/lagrange.py``): one Adam step (β = 0.9, 0.999, ε = 1e-8) on

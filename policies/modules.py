@@ -1,15 +1,15 @@
 """Masked RLModules for the construction-site grid world (new API stack, torch).
 
 :class:`MaskedGridModule` reads the PettingZoo-style Dict observation ``{"observation": (H, W, L) one-hot
-grid, "action_mask": (n,) int8}`` (spec ``rllib.md`` §4; key ``observation`` singular, never renamed),
+grid, "action_mask": (n,) int8}`` (PettingZoo's convention; key ``observation`` singular, never renamed),
 encodes the grid with an MLP (default) or a small CNN, and masks the policy logits with ``-1e9`` where the
 mask is 0, so a masked action has probability exactly 0 in float32 and is never sampled; ``_forward_train``
 sees the stored mask, so PPO's likelihood ratio stays consistent. With an all-zero mask (no legal action)
 the logits are left unmasked (uniform over the raw logits) instead of producing NaN.
 
 It implements ``ValueFunctionAPI`` (reward critic) and ``compute_cost_values`` (cost critic for
-PPO-Lagrangian, :mod:`crowdgrid.policies.ppo_lag`). Following the seed (GenSafeNav, spec
-``uncertainty_and_safety.md`` §4.2) the cost critic is a separate network with no shared trunk;
+PPO-Lagrangian, :mod:`crowdgrid.policies.ppo_lag`). Following the seed (GenSafeNav) the
+cost critic is a separate network with no shared trunk;
 :meth:`MaskedGridModule.cost_critic_parameters` lets the learner give it its own optimiser.
 
 ``model_config`` keys (all optional):
@@ -161,7 +161,7 @@ class MaskedGridModule(TorchRLModule, ValueFunctionAPI):
 
 
 class RandomMaskedModule(TorchRLModule):
-    """Frozen heuristic for agents exposed through the API but not trained (spec ``rllib.md`` §3 (B)).
+    """Frozen heuristic for agents exposed through the API but not trained (their module stays frozen).
 
     Picks a uniformly random legal action from ``obs["action_mask"]`` (the last action, "stay", when none is
     legal); has no parameters and raises in ``_forward_train``.

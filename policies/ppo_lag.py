@@ -3,7 +3,6 @@
 References: Ray, Achiam & Amodei, "Benchmarking Safe Exploration in Deep RL" (2019), PPO-Lagrangian;
 OmniSafe ``common/lagrange.py`` / ``ppo_lag.py`` and SafePO (algorithm references only); Stooke, Achiam &
 Abbeel, "Responsive Safety in RL by PID Lagrangian Methods" (ICML 2020) for the PID option (FSRL form).
-Normative: ``shared/spec/uncertainty_and_safety.md`` §4.2 and ``shared/spec/rllib.md`` §5.
 
 Four parts:
 

@@ -46,9 +46,9 @@ class Preset:
     model_config: dict[str, Any] = field(default_factory=dict)
     """The module's ``model_config`` (see its docstring)."""
     num_env_runners: int = 0
-    """Remote EnvRunner actors (0: sample in the driver, best on 2 cores; spec §9)."""
+    """Remote EnvRunner actors (0: sample in the driver, best on 2 cores)."""
     num_envs_per_env_runner: int = 16
-    """Sub-envs B of the batched VectorEnv per runner (spec §13)."""
+    """Sub-envs B of the batched VectorEnv per runner (one vectorised step and module forward for B envs)."""
     train_batch_size: int = 4000
     """Env steps per training iteration (``train_batch_size_per_learner``)."""
     minibatch_size: int = 500

@@ -1,11 +1,12 @@
 """Register every crowdgrid env ID with RLlib (``ray.tune.register_env``), generated from the one registry.
 
-``register_rllib()`` must be called in every process that builds or restores an ``Algorithm`` (spec §1);
+``register_rllib()`` must be called in every process that builds or restores an ``Algorithm`` (a fresh
+process, such as ``Algorithm.from_checkpoint``'s, knows no env names);
 :mod:`crowdgrid.policies.train` does it for you. For each ID of :data:`crowdgrid.envs.registry.ENV_SPECS` the
 creator receives RLlib's ``env_config`` (merged over the registry kwargs) and returns
 
 * a ``gymnasium.vector.VectorEnv`` over the batched core when ``env_config`` has ``num_envs`` — what
-  ``SingleAgentEnvRunner`` asks for with ``gym_env_vectorize_mode="vector_entry_point"`` (spec §13; the
+  ``SingleAgentEnvRunner`` asks for with ``gym_env_vectorize_mode="vector_entry_point"`` (the
   default training path: robot only, humans/obstacle scripted inside the env);
 * a :class:`~crowdgrid.policies.wrappers.CrowdgridParallelEnv` (``MultiAgentEnv``) over the PettingZoo
   ``ParallelEnv`` when ``env_config["multi_agent"]`` is true (humans/obstacle exposed as API agents);

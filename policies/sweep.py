@@ -3,7 +3,7 @@
 
 Each trial is one :func:`crowdgrid.policies.train.train` call (a function trainable reporting every
 iteration with ``ray.tune.report``), with ``num_env_runners`` forced to 0: under Tune the trial already
-holds one CPU for its main process (spec ``rllib.md`` §9): on a 2-core machine, run at most 2 trials.
+holds one CPU for its main process: on a 2-core machine, run at most 2 trials.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 :func:`build_config` turns (env ID, algorithm, :class:`~crowdgrid.policies.presets.Preset`, seed) into an
 ``AlgorithmConfig`` on the new API stack: robot-only training by default through the batched VectorEnv
-(``gym_env_vectorize_mode="vector_entry_point"``, spec ``rllib.md`` §13), or — with
+(``gym_env_vectorize_mode="vector_entry_point"``), or — with
 ``env_config={"multi_agent": True, ...}`` — the PettingZoo ``ParallelEnv`` with ``robot_*`` agents mapped to
 module ``robot`` and every other exposed agent to a frozen
 :class:`~crowdgrid.policies.modules.RandomMaskedModule`.
