@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from crowdgrid.agents.protocols import WorldView
+from crowdgrid.envs.atomic import atomic_path
 
 __all__ = ["HumanWindow", "TrailBuffer", "export_episode", "render_frame"]
 
@@ -343,14 +344,13 @@ def export_episode(frames: Sequence[np.ndarray], path: str | Path, fps: float = 
         import imageio.v3 as iio
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError('exporting episodes needs imageio: pip install "crowdgrid[viz]"') from exc
+    if suffix == ".mp4" and not _mp4_plugin_available():
+        raise RuntimeError(
+            "MP4 export needs an ffmpeg plugin for imageio: pip install imageio-ffmpeg (or av); "
+            "GIF export works without it"
+        )
+    options = {"duration": 1000.0 / fps, "loop": 0} if suffix == ".gif" else {"fps": fps}
     path.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".gif":
-        iio.imwrite(path, np.stack(stack), extension=".gif", duration=1000.0 / fps, loop=0)
-    else:
-        if not _mp4_plugin_available():
-            raise RuntimeError(
-                "MP4 export needs an ffmpeg plugin for imageio: pip install imageio-ffmpeg (or av); "
-                "GIF export works without it"
-            )
-        iio.imwrite(path, np.stack(stack), extension=".mp4", fps=fps)
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, np.stack(stack), extension=suffix, **options)
     return path

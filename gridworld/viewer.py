@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crowdgrid.envs.atomic import atomic_path
 from crowdgrid.gridworld.state import BX, BY, GX, GY, HX, HY, OX, OY, RX, RY, GridState
 
 __all__ = ["COLORS", "render_ansi", "render_rgb", "save_gif"]
@@ -95,5 +96,6 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -
         raise ValueError("frames is empty: nothing to write")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
+    with atomic_path(path) as tmp:
+        imageio.mimsave(tmp, [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
     return path

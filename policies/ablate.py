@@ -55,11 +55,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from crowdgrid.envs.atomic import atomic_path, write_text_atomic
 from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, mean_ci, proportion_ci
 from crowdgrid.policies.lagrange import LAGRANGE_DEFAULTS, lagrange_settings
 from crowdgrid.policies.presets import Preset, get_preset
-from crowdgrid.policies.runs import write_text_atomic
 
 __all__ = [
     "DEFAULT_PRESET",
@@ -756,13 +756,11 @@ def plot_curves(study: Study, path: Path) -> Path:
         fontsize=11,
     )
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from crowdgrid.envs.atomic import atomic_path, write_text_atomic
 from crowdgrid.envs.evaluation import episode_seeds
 from crowdgrid.envs.registry import get_spec
 from crowdgrid.envs.stats import Estimate, format_table, mean_ci, proportion_ci
 from crowdgrid.policies.pretrained import info as pretrained_info
 from crowdgrid.policies.pretrained import resolve as resolve_pretrained
-from crowdgrid.policies.runs import write_text_atomic
 
 __all__ = [
     "EvalResult",
@@ -415,10 +415,6 @@ def render_episodes(
         import imageio.v2 as imageio
     except ImportError as exc:
         raise ImportError('writing GIFs needs imageio: pip install "crowdgrid[viz]"') from exc
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # written whole, then renamed
-    try:
+    with atomic_path(path) as tmp:
         imageio.mimsave(str(tmp), [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path

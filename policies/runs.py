@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from crowdgrid.envs.atomic import atomic_path, write_text_atomic
+
 __all__ = [
     "MARKER",
     "CheckpointInfo",
@@ -174,13 +176,6 @@ def resolve_resume(path: str | Path) -> tuple[Path, CheckpointInfo | None]:
     )
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole: a hidden temp file beside it, then a rename (no torn file)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def load_run(run_dir: Path) -> dict[str, Any]:
     """``run.json`` of a run directory (``ValueError`` if unreadable)."""
     try:
@@ -196,10 +191,8 @@ def load_run(run_dir: Path) -> dict[str, Any]:
 
 
 def write_run(run_dir: Path, data: dict[str, Any]) -> None:
-    """Write ``run.json`` atomically (temp file, then rename)."""
-    tmp = run_dir / f".{RUN_FILE}.tmp"
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(run_dir / RUN_FILE)
+    """Write ``run.json`` whole (:func:`~crowdgrid.envs.atomic.write_text_atomic`)."""
+    write_text_atomic(run_dir / RUN_FILE, json.dumps(data, indent=2))
 
 
 def new_call(**fields: Any) -> dict[str, Any]:
@@ -224,10 +217,8 @@ def truncate_metrics(csv_path: Path, iteration: int, columns: list[str]) -> int:
     for row in rows:
         seen[float(row["iteration"])] = row
     kept = [seen[k] for k in sorted(seen)]
-    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
-    with tmp.open("w", newline="") as fh:
+    with atomic_path(csv_path) as tmp, tmp.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
-    tmp.replace(csv_path)
     return len(kept)
