@@ -1,6 +1,6 @@
 """Whole-file writes: a file appears complete under its name or not at all (no torn file after a kill).
 
-Every writer of a result file (run records, metric tables, plots, GIFs and videos) goes through
+The package's writers of run records, metric tables, plots and episode GIFs/videos go through
 :func:`atomic_path`: the writer fills a hidden temp file beside the target, which is renamed onto the target
 (``os.replace``, atomic within one file system) only when the writer returns, and removed when it raises.
 The temp name keeps the target's suffix, so writers that pick the format from it (``matplotlib`` ``savefig``,
