@@ -50,6 +50,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from crowdgrid.envs.atomic import write_text_atomic
 from crowdgrid.policies.ablate_plan import (
     DEFAULT_PRESET,
     DEFAULT_SETTINGS,
@@ -75,7 +76,6 @@ from crowdgrid.policies.ablate_report import (
     write_outputs,
 )
 from crowdgrid.policies.presets import Preset
-from crowdgrid.policies.runs import write_text_atomic
 
 __all__ = [
     "DEFAULT_PRESET",

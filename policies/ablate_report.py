@@ -10,9 +10,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from crowdgrid.envs.atomic import atomic_path, write_text_atomic
 from crowdgrid.envs.stats import Estimate, mean_ci, proportion_ci
 from crowdgrid.policies.ablate_plan import EVAL_SEED0, AblationFailed, Study, _label, _show, run_name
-from crowdgrid.policies.runs import write_text_atomic
 
 _METRICS = (
     ("success", "success"),
@@ -263,13 +263,11 @@ def plot_curves(study: Study, path: Path) -> Path:
         fontsize=11,
     )
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 
