@@ -8,8 +8,8 @@ training runs written by ``examples/train_crowd.py`` to ``<output>/learning_curv
 
 Example (the shipped results)::
 
-    python examples/evaluate_crowd.py --policies pretrained:ours-cv pretrained:rl_no_aci-cv orca sf \\
-        --episodes 500 --curves runs/crowd --output runs/crowd/eval
+    python examples/evaluate_crowd.py --policies pretrained:ours-cv pretrained:rl_aci-cv \\
+        pretrained:rl_no_aci-cv orca sf --episodes 500 --curves runs/crowd --output runs/crowd/eval
 """
 
 from __future__ import annotations
@@ -192,7 +192,11 @@ def plot_curves(run_root: Path, path: Path, window: int = 50) -> Path | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--policies", nargs="+", default=["pretrained:ours-cv", "pretrained:rl_no_aci-cv"])
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=["pretrained:ours-cv", "pretrained:rl_aci-cv", "pretrained:rl_no_aci-cv"],
+    )
     parser.add_argument("--envs", nargs="+", default=list(ENVS))
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])

@@ -48,8 +48,8 @@ change only what two CPU cores limit:
   time-outs terminal (``truncation_as_terminal``), std fixed at 1 (``learn_log_std=False``);
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
 
-Checkpoints trained before the actor init and value clip were the defaults (``pretrained:rl_no_aci-cv``)
-record the overrides that reproduce them in their ``info.json``.
+The shipped checkpoints (``pretrained:ours-cv``, ``pretrained:rl_aci-cv``, ``pretrained:rl_no_aci-cv``)
+were trained with these defaults; each ``info.json`` records its command.
 """
 
 from __future__ import annotations

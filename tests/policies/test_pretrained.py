@@ -16,7 +16,7 @@ from crowdgrid.policies.pretrained import available, info, resolve  # noqa: E402
 
 pytestmark = pytest.mark.rllib
 
-SHIPPED = ("ours-cv", "rl_no_aci-cv")
+SHIPPED = ("ours-cv", "rl_aci-cv", "rl_no_aci-cv")
 
 
 def test_shipped_names_resolve_and_are_small():
@@ -39,7 +39,7 @@ def test_shipped_checkpoint_evaluates_deterministically(name):
 
     label, policy = load_policy(f"pretrained:{name}", "crowdgrid/CrowdNav-v0")
     assert isinstance(policy.module, CrowdAttentionGRUModule)
-    assert policy.module.use_radii == (name == "ours-cv")
+    assert policy.module.use_radii == (name != "rl_no_aci-cv")  # RL w/o ACI: predictions only
     env_config = info(name)["env_config"]
     runs = []
     for _ in range(2):  # a fresh load each time: nothing may depend on leftover state
