@@ -147,7 +147,7 @@ def parts(n: int = 3000) -> list[tuple[str, float]]:
     s = env.core_state
     urng = np.random.default_rng(0)
     plan = sim.plan_of(s) if hasattr(sim, "plan_of") else sim._plan(s.config)
-    pipe = s.uncertainty
+    pipe, u = plan.uncertainty, s.uncertainty
     act = {ROBOT: np.array([0.1, 0.1], np.float32)}
 
     def env_step():
@@ -158,7 +158,7 @@ def parts(n: int = 3000) -> list[tuple[str, float]]:
     pieces = [
         ("PettingZoo step (whole)", env_step),
         ("human velocities (prefs + ORCA)", lambda: sim._state_velocities(s)),
-        ("uncertainty observe (CV + DtACI)", lambda: pipe.observe(s.human_position, s.visible, urng)),
+        ("uncertainty observe (CV + DtACI)", lambda: pipe.observe(u, s.human_position, s.visible, urng)),
         ("cost", lambda: sim._cost(s, plan)),
         ("observation (flat, float32)", lambda: flat_observation(s)),
         ("PettingZoo observation dict", env._observations),
@@ -190,7 +190,7 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
         done = res.terminated | res.truncated
     plan = sim.plan_of(state)
     urng = np.random.default_rng(0)
-    pipe = state.uncertainty
+    pipe, u = plan.uncertainty, state.uncertainty
     out = np.empty_like(state.position)
 
     def whole():
@@ -205,7 +205,10 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
     pieces = [
         ("core step (whole, with auto-resets)", whole),
         ("ORCA (prefs + serial kernel)", orca),
-        ("uncertainty observe (CV + DtACI)", lambda: pipe.observe(state.human_position, state.visible, urng)),
+        (
+            "uncertainty observe (CV + DtACI)",
+            lambda: pipe.observe(u, state.human_position, state.visible, urng),
+        ),
     ]
     rows = []
     for name, fn in pieces:
@@ -225,8 +228,8 @@ def batched_parts(batch: int = 256, n: int = 30) -> list[tuple[str, float]]:
     calls = [
         ("[per call] scenarios.reset_env (1 env)", lambda: scenarios.reset_env(state, 1, r)),
         ("[per call] scenarios.change_goals (1 env)", lambda: scenarios.change_goals(state, 1, r)),
-        (f"[per call] uncertainty reset (10 of {batch})", lambda: pipe.reset(r, ten)),
-        (f"[per call] uncertainty respawn (12 of {batch})", lambda: pipe.respawn(mask)),
+        (f"[per call] uncertainty reset (10 of {batch})", lambda: pipe.reset(u, r, ten)),
+        (f"[per call] uncertainty respawn (12 of {batch})", lambda: pipe.respawn(u, mask)),
     ]
     for name, fn in calls:
         fn()

@@ -73,25 +73,26 @@ def time_variants(B: int, steps: int, variants: dict, repeats: int = 5) -> dict[
 def time_components(B: int, N: int, steps: int, repeats: int = 5) -> tuple[float, float]:
     """Median seconds per call of ``UncertaintyPipeline.observe`` (CV + DtACI) and of ``intrusion_cost``."""
     rng = np.random.default_rng(0)
-    pipe = UncertaintyPipeline(B, N)
-    pipe.reset(rng)
+    pipe = UncertaintyPipeline()
+    u = pipe.allocate(B, N)
+    pipe.reset(u, rng)
     pos = rng.uniform(-6, 6, (B, N, 2))
     vel = rng.normal(0, 0.2, (B, N, 2))
     vis = rng.random((B, N)) < 0.7
     args = (np.zeros((B, 2)), np.full(B, 0.3), pos, np.full((B, N), 0.4), vis)
     for _ in range(10):
-        pipe.observe(pos, vis, rng)
-        intrusion_cost(*args, pipe.predictions[:, :, :2], pipe.radius[:, :, :2], pipe.prediction_valid)
+        pipe.observe(u, pos, vis, rng)
+        intrusion_cost(*args, u.predictions[:, :, :2], u.radius[:, :, :2], u.prediction_valid)
     obs_runs, cost_runs = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
         for _ in range(steps):
             pos += vel
-            pipe.observe(pos, vis, rng)
+            pipe.observe(u, pos, vis, rng)
         obs_runs.append((time.perf_counter() - t0) / steps)
         t0 = time.perf_counter()
         for _ in range(steps):
-            intrusion_cost(*args, pipe.predictions[:, :, :2], pipe.radius[:, :, :2], pipe.prediction_valid)
+            intrusion_cost(*args, u.predictions[:, :, :2], u.radius[:, :, :2], u.prediction_valid)
         cost_runs.append((time.perf_counter() - t0) / steps)
     return float(np.median(obs_runs)), float(np.median(cost_runs))
 

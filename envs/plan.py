@@ -2,9 +2,12 @@
 
 :func:`crowdgrid.envs.sim.make_state` builds the plan with :func:`build_plan` and stores it on the state
 (``state.plan``), so a step reads plain attributes instead of config properties, and no module-level cache
-keyed by a config is needed. The plan is a frozen dataclass of scalars, numpy arrays and the scenario
-samplers (picklable with the default samplers, copied by ``deepcopy`` with the state). Its scalars also travel
-as one :data:`STEP_CONSTS` record (``plan.consts``), the ``consts`` argument of the Numba kernels in
+keyed by a config is needed. The plan is a frozen dataclass of scalars, numpy arrays, the scenario samplers
+and the uncertainty pipeline (``plan.uncertainty``, an
+:class:`~crowdgrid.envs.uncertainty.UncertaintyPipeline`: settings and constants, no per-env state; the
+arrays it updates are ``state.uncertainty``). It is picklable with the default samplers and copied by
+``deepcopy`` with the state. Its scalars also travel as one :data:`STEP_CONSTS` record (``plan.consts``), the
+``consts`` argument of the Numba kernels in
 :mod:`crowdgrid.envs.step_kernels`.
 
 The scenario samplers (:class:`Samplers`: reset placement, goal changes, respawns) are an argument too, so a
@@ -34,8 +37,9 @@ from crowdgrid.agents.orca import orca_params, prepare_obstacles
 from crowdgrid.envs import scenarios
 from crowdgrid.envs.config import CrowdConfig
 from crowdgrid.envs.scenarios import obstacle_arrays
+from crowdgrid.envs.uncertainty import UncertaintyPipeline
 
-__all__ = ["STEP_CONSTS", "Samplers", "StepPlan", "build_plan"]
+__all__ = ["STEP_CONSTS", "Samplers", "StepPlan", "build_plan", "uncertainty_pipeline"]
 
 
 class Samplers(NamedTuple):
@@ -113,6 +117,7 @@ class StepPlan:
     no_obs: np.ndarray  # (0, flat_size) float32: "no observation requested" for the fused tail kernel
     consts: np.ndarray  # (1,) STEP_CONSTS: the scalars above, for the kernels
     samplers: Samplers  # the scenario samplers the step calls
+    uncertainty: UncertaintyPipeline  # predictor + conformal settings; its arrays are state.uncertainty
 
     @property
     def obstacles(self) -> tuple[np.ndarray, np.ndarray]:
@@ -186,4 +191,19 @@ def build_plan(
         no_obs=np.empty((0, config.flat_size), np.float32),
         consts=consts,
         samplers=Samplers() if samplers is None else samplers,
+        uncertainty=uncertainty_pipeline(config),
+    )
+
+
+def uncertainty_pipeline(config: CrowdConfig) -> UncertaintyPipeline:
+    """The :class:`~crowdgrid.envs.uncertainty.UncertaintyPipeline` of ``config`` (predictor, uncertainty,
+    ``aci_*`` settings, K = ``predict_steps``)."""
+    return UncertaintyPipeline(
+        predictor=config.predictor,
+        uncertainty=config.uncertainty,
+        dt=config.dt,
+        horizon=config.predict_steps,
+        alpha=config.aci_alpha,
+        aci_loss=config.aci_loss,
+        mode=config.aci_mode,
     )

@@ -12,14 +12,15 @@ The CrowdNav++ setting (Liu et al., ICRA 2023) as used by GenSafeNav (Yao et al.
    CrowdNav++ predicted-collision term (it pairs the robot position with the predictions of the same
    state, as CrowdNav++'s ``calc_reward`` does, so it is added after step 7);
 6. goal changes (every 5 s), then respawns;
-7. sense (visibility), update predictions + DtACI (:class:`crowdgrid.envs.uncertainty.UncertaintyPipeline`),
-   cost (:func:`crowdgrid.envs.cost.intrusion_cost`) and, with ``metrics=True``, the ITR probe.
+7. sense (visibility), update predictions + DtACI (the arrays ``state.uncertainty``, updated by the plan's
+   :class:`crowdgrid.envs.uncertainty.UncertaintyPipeline`), cost (:func:`crowdgrid.envs.cost.intrusion_cost`)
+   and, with ``metrics=True``, the ITR probe.
 
 terminated = collision ∨ success; truncated = (n ≥ max_steps) ∧ ¬terminated (no timeout penalty).
 
 Envs listed in ``reset_envs`` are reset instead of stepped (Gymnasium's NEXT_STEP auto-reset), so each env is
 sensed exactly once per call. Every env draws from its own ``np.random.Generator`` (``rngs[b]``); the
-uncertainty pipeline (one object for the batch) draws from ``uncertainty_rng`` (B = 1: the env's generator).
+uncertainty pipeline draws for the whole batch from ``uncertainty_rng`` (B = 1: the env's generator).
 """
 
 from __future__ import annotations
@@ -52,7 +53,6 @@ from crowdgrid.envs.step_kernels import (
     step_orca_advance,
     visibility,
 )
-from crowdgrid.envs.uncertainty import UncertaintyPipeline
 
 __all__ = [
     "EVENTS",
@@ -127,23 +127,13 @@ def _orca(plan: StepPlan, position, velocity, radius, pref, max_speed, neighbor_
 def make_state(
     config: CrowdConfig, num_envs: int = 1, *, samplers: Samplers | None = None, **how
 ) -> CrowdState:
-    """Allocate the state of ``num_envs`` envs with its uncertainty pipeline and step plan (call
+    """Allocate the state of ``num_envs`` envs (uncertainty arrays included) with its step plan (call
     :func:`reset` next). ``samplers`` (the scenario samplers) and ``how`` (``fused``, ``orca_parallel``: how
     the step runs) go to :func:`crowdgrid.envs.plan.build_plan`."""
-    state = allocate_state(config, num_envs)
+    plan = build_plan(config, samplers=samplers, **how)
+    state = allocate_state(config, num_envs, plan.uncertainty)
     state.compute[:, : config.num_human_agents] = False
-    state.uncertainty = UncertaintyPipeline(
-        state.num_envs,
-        config.num_humans,
-        predictor=config.predictor,
-        uncertainty=config.uncertainty,
-        dt=config.dt,
-        horizon=config.predict_steps,
-        alpha=config.aci_alpha,
-        aci_loss=config.aci_loss,
-        mode=config.aci_mode,
-    )
-    state.plan = build_plan(config, samplers=samplers, **how)
+    state.plan = plan
     return state
 
 
@@ -335,16 +325,13 @@ def _sense(state: CrowdState, uncertainty_rng: np.random.Generator, need_truth: 
     plan = plan_of(state)
     visibility(state.position, state.radius, plan.sensor_range, state.visible)
     truth = rollout_truth(state, max(cfg.predict_steps, ITR_STEPS)) if need_truth else None
-    pipe = state.uncertainty
+    u = state.uncertainty  # writes state.predictions, prediction_valid and conformal_radius (its outputs)
     if plan.cv_fast:
-        pipe.observe_cv(np.ascontiguousarray(state.position[:, :-1]), state.visible, uncertainty_rng)
+        plan.uncertainty.observe_cv(u, np.ascontiguousarray(state.position[:, :-1]), state.visible,
+                                    uncertainty_rng)  # fmt: skip
     else:
         t = truth[:, :, : cfg.predict_steps] if cfg.predictor == "truth" else None
-        pipe.observe(state.human_position, state.visible, uncertainty_rng, truth=t)
-    if plan.obs_steps:  # references, not copies (deepcopy keeps the aliasing with the pipeline's own state)
-        state.predictions = pipe.predictions
-        state.conformal_radius = pipe.radius
-    state.prediction_valid = pipe.prediction_valid
+        plan.uncertainty.observe(u, state.human_position, state.visible, uncertainty_rng, truth=t)
     return truth
 
 
@@ -446,8 +433,7 @@ def reset(
     for b in np.flatnonzero(envs):
         samplers.reset_env(state, int(b), rngs[b])
     _reset_counters(state, envs)
-    if state.uncertainty is not None:
-        state.uncertainty.reset(urng, envs)
+    plan_of(state).uncertainty.reset(state.uncertainty, urng, envs)
     cfg = state.config
     truth = _sense(state, urng, cfg.metrics or cfg.predictor == "truth")
     res = _empty_result(state)
@@ -464,8 +450,7 @@ def refresh(state: CrowdState, uncertainty_rng: np.random.Generator) -> None:
 
     Also sets the potential Φ to the current goal distance. Used by tests and scripted scene set-ups.
     """
-    if state.uncertainty is not None:
-        state.uncertainty.reset(uncertainty_rng)
+    plan_of(state).uncertainty.reset(state.uncertainty, uncertainty_rng)
     d = state.robot_position - state.robot_goal
     state.potential[:] = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
     _sense(state, uncertainty_rng, False)
@@ -491,7 +476,7 @@ def step(
             the reset ones (zero reward/cost, not terminated/truncated) and their actions are ignored.
         human_actions: (B, k, 2) velocity commands [m/s] of the API-driven humans 0..k-1
             (``num_human_agents = k``), norm-rescaled to their v_pref.
-        uncertainty_rng: generator of the shared uncertainty pipeline (default ``rngs[0]``).
+        uncertainty_rng: generator of the uncertainty pipeline's draws for the batch (default ``rngs[0]``).
         obs_out: optional (B, flat_size) float32 array that receives ``flat_observation(state)`` of the new
             state (filled inside the step's last Numba call on the common path).
     """
@@ -532,19 +517,15 @@ def step(
     respawned = np.zeros((B, N), bool)
     if plan.tail_fused and not n_check and not any_reset:
         # common case: no goal change, respawn or reset: step 7 (+ the observation) in one Numba call
-        pipe = state.uncertainty
         cost, cost_current, cost_predicted = np.empty(B), np.empty(B), np.empty(B)
         done = np.empty(B, bool)
-        memory, gammas, uniforms, cv_consts = pipe.cv_args(urng)
+        memory, gammas, uniforms, cv_consts = plan.uncertainty.cv_args(state.uncertainty, urng)
         sense_cost_fill(
             position, state.radius, state.visible, *memory, gammas, uniforms, cv_consts, plan.consts, reward,
             terminated, truncated, state.episode_return, state.episode_cost, cost, cost_current,
             cost_predicted, done, state.velocity, state.goal, state.v_pref,
             plan.no_obs if obs_out is None else obs_out,
         )  # fmt: skip
-        state.predictions = pipe.predictions
-        state.conformal_radius = pipe.radius
-        state.prediction_valid = pipe.prediction_valid
         state.done = done
         return StepResult(reward, terminated, truncated, event, cost, cost_current, cost_predicted, d_min,
                           respawned, np.zeros(B, bool))  # fmt: skip
@@ -557,15 +538,14 @@ def step(
                 if not (plan.groups or any_arrived(position, state.goal, state.radius, b)):
                     continue
             respawned[b] = plan.samplers.respawn(state, int(b), rngs[b])
-        if state.uncertainty is not None and respawned.any():
-            state.uncertainty.respawn(respawned)
+        if respawned.any():
+            plan.uncertainty.respawn(state.uncertainty, respawned)
     # auto-reset envs (their step above is discarded)
     if any_reset:
         for b in np.flatnonzero(resetting):
             plan.samplers.reset_env(state, int(b), rngs[b])
         _reset_counters(state, resetting)
-        if state.uncertainty is not None:
-            state.uncertainty.reset(urng, resetting)
+        plan.uncertainty.reset(state.uncertainty, urng, resetting)
     # 7. sense, predict, DtACI, cost, probes
     truth = _sense(state, urng, plan.need_truth)
     if plan.crowdnavpp:

@@ -164,8 +164,9 @@ def sense_cost_fill(position, radius, visible, history, history_mask, past_predi
                     truncated, episode_return, episode_cost, cost, cost_current, cost_predicted, done,
                     velocity, goal, v_pref, obs):  # pragma: no cover  # fmt: skip
     """Step 7 of the common case in one dispatch: :func:`visibility`, the uncertainty pipeline's CV step
-    (``observe_cv_fused``; the pipeline's arrays in :meth:`UncertaintyState.arrays` order, then
-    ``UncertaintyPipeline.cv_args``' gammas, uniforms and consts), :func:`cost_finish` and, when ``obs`` has
+    (``observe_cv_fused``; the arrays of ``state.uncertainty`` in
+    :meth:`~crowdgrid.envs.state.UncertaintyState.arrays` order, then ``UncertaintyPipeline.cv_args``'
+    gammas, uniforms and consts), :func:`cost_finish` and, when ``obs`` has
     B rows, the flat observation (``observation.fill_observation``). Same results as the calls one by one.
     An entry point called from Python every step: separate array arguments, as :func:`step_orca_advance`."""
     memory = (history, history_mask, past_predictions, past_radius, past_valid, delta, weights, index,

@@ -1,10 +1,19 @@
 """Prediction + online conformal uncertainty for the crowd env, batched over (env, human, step).
 
 Implements ``crowd.md`` §3 and the companion spec ``uncertainty_and_safety.md`` §1–§2.3 (score-space DtACI
-of GenSafeNav, Yao et al., CoRL 2025). The crowd env calls, at step 7 of its step loop (after respawns):
+of GenSafeNav, Yao et al., CoRL 2025). Two parts:
 
-``pipeline.respawn(mask)`` → ``pipeline.observe(positions, visible, rng)`` → reads ``predictions``,
-``prediction_valid`` and ``radius``.
+* :class:`crowdgrid.envs.state.UncertaintyState` (``CrowdState.uncertainty``): every array the predictor and
+  the conformal estimators remember (history, stored predictions, expert radii and weights, outputs);
+* :class:`UncertaintyPipeline`: the settings and constants (predictor, expert step sizes γ, α, …) and the
+  functions that read and write an :class:`~crowdgrid.envs.state.UncertaintyState` in place. It holds no
+  per-env state, so one pipeline (``StepPlan.uncertainty``) serves any state of its config.
+
+The crowd env calls, at step 7 of its step loop (after respawns):
+
+``pipeline.respawn(u, mask)`` → ``pipeline.observe(u, positions, visible, rng)`` → reads ``u.predictions``,
+``u.prediction_valid`` and ``u.radius`` (the state's ``predictions``, ``prediction_valid`` and
+``conformal_radius``).
 
 ``observe`` does, for every (env b, human slot h):
 
@@ -19,21 +28,20 @@ of GenSafeNav, Yao et al., CoRL 2025). The crowd env calls, at step 7 of its ste
 The seed (spec §1) cleared histories only on a global reset; here an env's history and estimators are cleared
 on its own reset (auto-reset included) and a human's on its respawn.
 
-``scores``, ``score_valid`` and ``covered`` expose step 1 (``covered``: ε ≤ the radius published with that
-prediction at t − k), for coverage diagnostics. All state lives in one :class:`UncertaintyState`.
-The CV + DtACI path is three small Numba kernels (no per-human Python loops).
+``u.scores``, ``u.score_valid`` and ``u.covered`` expose step 1 (``covered``: ε ≤ the radius published with
+that prediction at t − k), for coverage diagnostics. The CV + DtACI path is three small Numba kernels (no
+per-human Python loops).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from crowdgrid.envs.prediction import HISTORY_LENGTH, PREDICTOR_NAMES, check_dt_horizon, make_predictor
+from crowdgrid.envs.state import UncertaintyState
 
-__all__ = ["UNCERTAINTY_NAMES", "UncertaintyPipeline", "UncertaintyState", "observe_cv_fused"]
+__all__ = ["CV_CONSTS", "UNCERTAINTY_NAMES", "UncertaintyPipeline", "observe_cv_fused"]
 
 UNCERTAINTY_NAMES = ("dtaci", "aci", "none")
 _DTACI_GAMMAS = (0.05, 0.1, 0.2)  # [m], GenSafeNav's expert step sizes
@@ -41,45 +49,6 @@ _ACI_GAMMAS = (0.1,)  # [m], single expert = quantile tracker (spec §2.4)
 _SIGMA = 1e-3
 _ETA = 2.72
 _CLIP = (0.0, 1.0)  # output radius bounds [m]
-
-
-@dataclass(slots=True)
-class UncertaintyState:
-    """Everything the pipeline remembers, batched over B envs and N human slots (K steps, M experts)."""
-
-    history: np.ndarray  # (B, N, 5, 2) [m] world positions at t-4..t
-    history_mask: np.ndarray  # (B, N, 5) bool, observed
-    past_predictions: np.ndarray  # (B, N, K, K, 2) [m]; [:, :, a] = prediction made a+1 steps ago
-    past_radius: np.ndarray  # (B, N, K, K) [m]; radii published with those predictions
-    past_valid: np.ndarray  # (B, N, K) bool; prediction made a+1 steps ago exists and is still scorable
-    delta: np.ndarray  # (B, N, K, M) [m] expert radii (unclipped)
-    weights: np.ndarray  # (B, N, K, M) expert weights (sum 1)
-    index: np.ndarray  # (B, N, K) int64 sampled expert j
-    predictions: np.ndarray  # (B, N, K, 2) [m] current predictions
-    prediction_valid: np.ndarray  # (B, N) bool
-    radius: np.ndarray  # (B, N, K) [m] current conformal radii (0 where invalid)
-    scores: np.ndarray  # (B, N, K) [m] last realised errors ε_{h,k}(t)
-    score_valid: np.ndarray  # (B, N, K) bool
-    covered: np.ndarray  # (B, N, K) bool, ε ≤ radius published at t-k
-
-    def arrays(self) -> tuple:
-        """Every array above in field order: the ``memory`` argument of the pipeline's kernels."""
-        return (
-            self.history,
-            self.history_mask,
-            self.past_predictions,
-            self.past_radius,
-            self.past_valid,
-            self.delta,
-            self.weights,
-            self.index,
-            self.predictions,
-            self.prediction_valid,
-            self.radius,
-            self.scores,
-            self.score_valid,
-            self.covered,
-        )
 
 
 CV_CONSTS = np.dtype(
@@ -235,7 +204,8 @@ def _publish_store(memory, consts):
 @njit(cache=True)
 def observe_cv_fused(positions, visible, memory, gammas, uniforms, consts):
     """The whole CV step in one dispatch (score, update, append, predict, publish, store). ``memory``:
-    :meth:`UncertaintyState.arrays`; ``consts``: the pipeline's ``cv_consts`` (:data:`CV_CONSTS`)."""
+    :meth:`~crowdgrid.envs.state.UncertaintyState.arrays`; ``consts``: the pipeline's ``cv_consts``
+    (:data:`CV_CONSTS`)."""
     _score_update_append(positions, visible, memory, gammas, uniforms, consts)
     history, history_mask = memory[0], memory[1]
     predictions, prediction_valid = memory[8], memory[9]
@@ -270,17 +240,15 @@ def _clear_rows(sel, index, use_index, init_radius, history_mask, past_valid, pr
                 expert_index[b, h, k] = index[b, h, k] if use_index else 0
 
 
-def _state_view(name: str, doc: str) -> property:
-    """A read-only property: the pipeline state's array ``name``."""
-    return property(lambda self: getattr(self.state, name), doc=doc)
-
-
 class UncertaintyPipeline:
-    """Predictor + per-(env, human, step) conformal radii for B envs with N human slots (crowd.md §3).
+    """Predictor + per-(env, human, step) conformal radii (crowd.md §3): settings, constants and the update
+    functions over an :class:`~crowdgrid.envs.state.UncertaintyState` ``u`` (modified in place).
+
+    The pipeline holds no per-env state: :meth:`allocate` gives the arrays of B envs with N human slots, and
+    :meth:`reset`, :meth:`respawn` and :meth:`observe` read and write them. Its attributes are fixed at
+    construction.
 
     Args:
-        num_envs: B.
-        num_humans: N human slots per env.
         predictor: ``"cv"`` (default), ``"learned"``, ``"truth"`` (pass ``truth`` to :meth:`observe`) or
             ``"none"`` (K = 0: no predictions, no radii).
         uncertainty: ``"dtaci"`` (default, GenSafeNav's score-space DtACI), ``"aci"`` (single-expert
@@ -292,8 +260,6 @@ class UncertaintyPipeline:
 
     def __init__(
         self,
-        num_envs: int,
-        num_humans: int,
         *,
         predictor: str = "cv",
         uncertainty: str = "dtaci",
@@ -303,10 +269,6 @@ class UncertaintyPipeline:
         aci_loss: str = "corrected",
         mode: str = "sample",
     ) -> None:
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        if num_humans < 0:
-            raise ValueError(f"num_humans must be >= 0, got {num_humans}")
         if predictor not in PREDICTOR_NAMES:
             raise ValueError(f"predictor must be one of {PREDICTOR_NAMES}, got {predictor!r}")
         if uncertainty not in UNCERTAINTY_NAMES:
@@ -318,8 +280,6 @@ class UncertaintyPipeline:
         if not 0.0 < alpha < 1.0:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
         check_dt_horizon(dt, horizon)
-        self.num_envs = int(num_envs)
-        self.num_humans = int(num_humans)
         self.predictor_name = predictor
         self.uncertainty = uncertainty if predictor != "none" else "none"
         self.dt = float(dt)
@@ -329,33 +289,46 @@ class UncertaintyPipeline:
         self.mode = mode
         gammas = _ACI_GAMMAS if self.uncertainty == "aci" else _DTACI_GAMMAS
         self.gammas = np.asarray(gammas, dtype=np.float64)
+        """(M,) [m] expert step sizes γ_m."""
         self._predictor = None
         if predictor == "learned":
             self._predictor = make_predictor("learned", dt=dt, horizon=self.horizon)
-        B, N, K, M = self.num_envs, self.num_humans, self.horizon, self.gammas.size
-        self.init_radius = 0.1 * np.arange(1, K + 1, dtype=np.float64)  # (K,) [m]
+        self.init_radius = 0.1 * np.arange(1, self.horizon + 1, dtype=np.float64)
+        """(K,) [m] every expert's radius after a reset or respawn, 0.1·k."""
         self._has_uncertainty = self.uncertainty != "none"
         self._sampled = self._has_uncertainty and mode == "sample"
-        self._loss_seed = aci_loss == "seed"
-        self._mode_mean = mode == "mean"
         self.cv_consts = np.array(
             [
                 (
                     self.alpha,
                     _SIGMA,
                     _ETA,
-                    self._loss_seed,
+                    aci_loss == "seed",
                     self._has_uncertainty,
                     self.dt,
-                    self._mode_mean,
+                    mode == "mean",
                     *_CLIP,
                 )
             ],
             CV_CONSTS,
-        )  # (1,) record in CV_CONSTS field order
-        self._zeros = np.zeros((B, N, K))
+        )
+        """(1,) :data:`CV_CONSTS` record of the scalar settings, the kernels' ``consts`` argument."""
         self._no_index = np.zeros((1, 1, 1), np.int64)  # placeholder index for respawns (expert j = 0)
-        self.state = UncertaintyState(
+
+    @property
+    def num_experts(self) -> int:
+        """M, the conformal experts per (env, human, k)."""
+        return self.gammas.size
+
+    def allocate(self, num_envs: int, num_humans: int) -> UncertaintyState:
+        """The arrays of ``num_envs`` envs with ``num_humans`` human slots, every estimator at its initial
+        radius (no history, no predictions; call :meth:`reset` to draw the initial expert indices)."""
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if isinstance(num_humans, bool) or not isinstance(num_humans, (int, np.integer)) or num_humans < 0:
+            raise ValueError(f"num_humans must be an int >= 0, got {num_humans!r}")
+        B, N, K, M = int(num_envs), int(num_humans), self.horizon, self.num_experts
+        return UncertaintyState(
             history=np.zeros((B, N, HISTORY_LENGTH, 2)),
             history_mask=np.zeros((B, N, HISTORY_LENGTH), bool),
             past_predictions=np.zeros((B, N, K, K, 2)),
@@ -370,99 +343,105 @@ class UncertaintyPipeline:
             scores=np.zeros((B, N, K)),
             score_valid=np.zeros((B, N, K), bool),
             covered=np.zeros((B, N, K), bool),
+            uniforms=np.zeros((B, N, K)),
         )
 
-    # -- contract attributes -------------------------------------------------------------------------
-    predictions = _state_view("predictions", "(B, N, K, 2) [m] current predictions, world frame.")
-    prediction_valid = _state_view(
-        "prediction_valid", "(B, N) bool: the human is visible this step and has a prediction."
-    )
-    radius = _state_view(
-        "radius",
-        "(B, N, K) [m] conformal radii in [0, 1] (0 where the prediction is invalid or uncertainty none).",
-    )
-    scores = _state_view("scores", "(B, N, K) [m] last realised errors ε_{h,k}(t).")
-    score_valid = _state_view("score_valid", "(B, N, K) bool: ``scores`` holds a realised error.")
-    covered = _state_view("covered", "(B, N, K) bool: ε ≤ the radius published k steps ago.")
+    def _check(self, u: UncertaintyState) -> None:
+        """``ValueError`` unless ``u`` has this pipeline's K and M (the kernels do not check bounds)."""
+        if not isinstance(u, UncertaintyState):
+            raise ValueError(f"u must be an UncertaintyState, got {type(u).__name__}")
+        if u.horizon != self.horizon or u.num_experts != self.num_experts:
+            raise ValueError(
+                f"u has K={u.horizon} steps and M={u.num_experts} experts, the pipeline "
+                f"K={self.horizon} and M={self.num_experts}"
+            )
 
     # -- lifecycle -----------------------------------------------------------------------------------
-    def _clear(self, sel: np.ndarray, index: np.ndarray) -> None:
+    def _clear(self, u: UncertaintyState, sel: np.ndarray, index: np.ndarray) -> None:
         """Clear history, stored predictions and estimators where ``sel`` (B, N) is True."""
-        s = self.state
-        s.history_mask[sel] = False
-        s.past_valid[sel] = False
-        s.prediction_valid[sel] = False
-        s.radius[sel] = 0.0
-        s.predictions[sel] = 0.0
-        s.delta[sel] = self.init_radius[:, None]
-        s.weights[sel] = 1.0 / self.gammas.size
-        s.index[sel] = index[sel]
+        u.history_mask[sel] = False
+        u.past_valid[sel] = False
+        u.prediction_valid[sel] = False
+        u.radius[sel] = 0.0
+        u.predictions[sel] = 0.0
+        u.delta[sel] = self.init_radius[:, None]
+        u.weights[sel] = 1.0 / self.num_experts
+        u.index[sel] = index[sel]
 
-    def _clear_fast(self, sel: np.ndarray, index: np.ndarray, use_index: bool) -> None:
+    def _clear_fast(self, u: UncertaintyState, sel: np.ndarray, index: np.ndarray, use_index: bool) -> None:
         """:meth:`_clear` in one Numba pass over the selected rows (same results)."""
-        s = self.state
         if not (
-            s.history_mask.flags.c_contiguous
-            and s.predictions.flags.writeable
-            and s.radius.flags.writeable
-            and s.prediction_valid.flags.writeable
-        ):  # pragma: no cover - arrays replaced from outside: keep the numpy path
-            self._clear(sel, index if use_index else np.zeros_like(s.index))
+            u.history_mask.flags.c_contiguous
+            and u.predictions.flags.writeable
+            and u.radius.flags.writeable
+            and u.prediction_valid.flags.writeable
+        ):  # pragma: no cover - arrays built outside allocate(): keep the numpy path
+            self._clear(u, sel, index if use_index else np.zeros_like(u.index))
             return
         _clear_rows(
-            np.ascontiguousarray(sel, dtype=np.bool_), index, use_index, self.init_radius, s.history_mask,
-            s.past_valid, s.prediction_valid, s.radius, s.predictions, s.delta, s.weights, s.index,
+            np.ascontiguousarray(sel, dtype=np.bool_), index, use_index, self.init_radius, u.history_mask,
+            u.past_valid, u.prediction_valid, u.radius, u.predictions, u.delta, u.weights, u.index,
         )  # fmt: skip
 
-    def reset(self, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
+    def reset(self, u: UncertaintyState, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
         """Clear history, stored predictions and conformal state of the given envs ((B,) bool; None = all)."""
-        B, N, K = self.num_envs, self.num_humans, self.horizon
+        self._check(u)
+        B, N, K = u.num_envs, u.num_humans, self.horizon
         if envs is None:
             envs = np.ones(B, bool)
         envs = np.asarray(envs, dtype=bool)
         if envs.shape != (B,):
             raise ValueError(f"envs must be a ({B},) bool mask, got shape {envs.shape}")
         # j uniform (all experts start equal); drawn for every slot so the generator's stream is unchanged
-        index = rng.integers(self.gammas.size, size=(B, N, K))
-        self._clear_fast(np.repeat(envs[:, None], N, axis=1), index, True)
+        index = rng.integers(self.num_experts, size=(B, N, K))
+        self._clear_fast(u, np.repeat(envs[:, None], N, axis=1), index, True)
 
-    def respawn(self, mask: np.ndarray) -> None:
+    def respawn(self, u: UncertaintyState, mask: np.ndarray) -> None:
         """Humans re-created this step ((B, N) bool): fresh history and estimators (radii back to 0.1·k m).
 
         All experts start at the same radius, so the initial expert index j is irrelevant; it is set to 0.
         """
         mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (self.num_envs, self.num_humans):
-            shape = (self.num_envs, self.num_humans)
+        if mask.shape != (u.num_envs, u.num_humans):
+            shape = (u.num_envs, u.num_humans)
             raise ValueError(f"respawn mask must have shape {shape}, got {mask.shape}")
         if mask.any():
-            self._clear_fast(mask, self._no_index, False)
+            self._clear_fast(u, mask, self._no_index, False)
 
-    def observe_cv(self, positions: np.ndarray, visible: np.ndarray, rng: np.random.Generator) -> None:
+    # -- one step ------------------------------------------------------------------------------------
+    def _draw(self, u: UncertaintyState, rng: np.random.Generator) -> np.ndarray:
+        """This step's expert-sampling uniforms, drawn into ``u.uniforms`` (no draw unless an expert is
+        sampled: mode ``"mean"`` or uncertainty ``"none"`` leave the zeros)."""
+        if self._sampled:
+            rng.random(out=u.uniforms)
+        return u.uniforms
+
+    def observe_cv(
+        self, u: UncertaintyState, positions: np.ndarray, visible: np.ndarray, rng: np.random.Generator
+    ) -> None:
         """:meth:`observe` for the CV predictor (K ≥ 1) without argument checks or copies, for callers whose
-        arrays are well-typed by construction (the crowd env's (B, N, 2) float64 position view and (B, N)
-        bool visibility). Same results."""
-        observe_cv_fused(positions, visible, *self.cv_args(rng))
+        arrays are well-typed by construction (the crowd env's (B, N, 2) float64 position view, (B, N)
+        bool visibility and its own ``state.uncertainty``). Same results."""
+        observe_cv_fused(positions, visible, *self.cv_args(u, rng))
 
-    def cv_args(self, rng: np.random.Generator) -> tuple:
+    def cv_args(self, u: UncertaintyState, rng: np.random.Generator) -> tuple:
         """The arguments of ``observe_cv_fused`` after (positions, visible): (memory, gammas, uniforms,
         consts), drawing this step's DtACI uniforms from ``rng`` (nothing is drawn in ``"mean"`` mode or
         without uncertainty). For callers that fuse the CV step into a larger Numba kernel (the crowd env's
         step)."""
-        uniforms = (
-            rng.random((self.num_envs, self.num_humans, self.horizon)) if self._sampled else self._zeros
-        )
-        return self.state.arrays(), self.gammas, uniforms, self.cv_consts
+        return u.arrays(), self.gammas, self._draw(u, rng), self.cv_consts
 
     def observe(
         self,
+        u: UncertaintyState,
         positions: np.ndarray,
         visible: np.ndarray,
         rng: np.random.Generator,
         truth: np.ndarray | None = None,
     ) -> None:
         """Post-step world positions (B, N, 2) [m] and visibility (B, N) bool: score, update, predict."""
-        B, N, K = self.num_envs, self.num_humans, self.horizon
+        self._check(u)
+        B, N, K = u.num_envs, u.num_humans, self.horizon
         if not (
             isinstance(positions, np.ndarray)
             and positions.dtype == np.float64
@@ -475,9 +454,8 @@ class UncertaintyPipeline:
             raise ValueError(f"positions must have shape {(B, N, 2)}, got {positions.shape}")
         if visible.shape != (B, N):
             raise ValueError(f"visible must have shape {(B, N)}, got {visible.shape}")
-        s = self.state
-        uniforms = rng.random((B, N, K)) if self._sampled else self._zeros
-        memory = s.arrays()
+        uniforms = self._draw(u, rng)
+        memory = u.arrays()
         if K and self.predictor_name == "cv":
             observe_cv_fused(positions, visible, memory, self.gammas, uniforms, self.cv_consts)
             return
@@ -490,8 +468,8 @@ class UncertaintyPipeline:
             truth = np.asarray(truth, dtype=np.float64)
             if truth.shape != (B, N, K, 2):
                 raise ValueError(f"truth must have shape {(B, N, K, 2)}, got {truth.shape}")
-            s.predictions[...] = truth
+            u.predictions[...] = truth
         else:
-            s.predictions[...] = self._predictor.predict_batch(s.history, s.history_mask)
-        s.prediction_valid[...] = visible
+            u.predictions[...] = self._predictor.predict_batch(u.history, u.history_mask)
+        u.prediction_valid[...] = visible
         _publish_store(memory, self.cv_consts)

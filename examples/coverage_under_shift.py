@@ -62,16 +62,16 @@ def crowd_phase(scenario: str, args: Args, seed: int):
     state = sim.make_state(cfg, args.num_envs)
     rngs = [np.random.default_rng([seed, b]) for b in range(args.num_envs)]
     sim.reset(state, rngs)
-    pipe = state.uncertainty
+    u = state.uncertainty
     hits, counts, scores = [], [], []
     for _ in range(args.steps):
         d = state.robot_goal - state.robot_position
         action = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         sim.step(state, action, rngs, reset_envs=state.done.copy())
-        v = pipe.score_valid
-        hits.append((pipe.covered & v).sum(axis=(0, 1)))
+        v = u.score_valid
+        hits.append((u.covered & v).sum(axis=(0, 1)))
         counts.append(v.sum(axis=(0, 1)))
-        scores.append([pipe.scores[..., k][v[..., k]] for k in range(v.shape[-1])])
+        scores.append([u.scores[..., k][v[..., k]] for k in range(v.shape[-1])])
     return np.array(hits), np.array(counts), scores
 
 

@@ -28,18 +28,18 @@ def _coverage_run(scenario: str, num_envs: int, steps: int, seed: int):
     state = sim.make_state(cfg, num_envs)
     rngs = [np.random.default_rng([seed, b]) for b in range(num_envs)]
     sim.reset(state, rngs)
-    pipe = state.uncertainty
+    u = state.uncertainty
     covered = np.zeros(K, np.int64)
     counts = np.zeros(K, np.int64)
     scores: list[list[np.ndarray]] = [[] for _ in range(K)]
     for _ in range(steps):
         sim.step(state, _to_goal(state), rngs, reset_envs=state.done.copy())
-        v = pipe.score_valid
-        covered += (pipe.covered & v).sum(axis=(0, 1))
+        v = u.score_valid
+        covered += (u.covered & v).sum(axis=(0, 1))
         counts += v.sum(axis=(0, 1))
         for k in range(K):
-            scores[k].append(pipe.scores[..., k][v[..., k]])
-        assert np.all((pipe.radius >= 0) & (pipe.radius <= 1))
+            scores[k].append(u.scores[..., k][v[..., k]])
+        assert np.all((u.radius >= 0) & (u.radius <= 1))
     return covered, counts, [np.concatenate(s) for s in scores]
 
 
@@ -151,7 +151,7 @@ def test_parallel_env_cost_and_safety_wrappers():
 
 def test_observation_carries_predictions_and_radii_row_aligned():
     """``spatial_edges`` holds p_h − p_r then p̂_{h,k} − p_r and ``conformity_scores`` r_{h,k}, for the visible
-    humans sorted by centre distance: both equal the pipeline's arrays."""
+    humans sorted by centre distance: both equal the state's uncertainty arrays."""
     from crowdgrid.envs import crowd_nav_v0
 
     env = crowd_nav_v0.parallel_env()
@@ -162,7 +162,7 @@ def test_observation_carries_predictions_and_radii_row_aligned():
         if not env.agents:
             break
         s = env.core_state
-        pipe = s.uncertainty
+        u = s.uncertainty
         rob = s.robot_position[0]
         vis = np.flatnonzero(s.visible[0])
         d = np.linalg.norm(s.human_position[0, vis] - rob, axis=1)
@@ -170,11 +170,11 @@ def test_observation_carries_predictions_and_radii_row_aligned():
         n = order.size
         o = obs["robot_0"]
         assert int(o["detected_human_num"][0]) == n
-        np.testing.assert_allclose(o["conformity_scores"][:n], pipe.radius[0, order], atol=1e-6)
+        np.testing.assert_allclose(o["conformity_scores"][:n], u.radius[0, order], atol=1e-6)
         assert np.all(o["conformity_scores"][n:] == 0.0)
         edges = o["spatial_edges"][:n].reshape(n, K + 1, 2)
         np.testing.assert_allclose(edges[:, 0], s.human_position[0, order] - rob, atol=1e-5)
-        np.testing.assert_allclose(edges[:, 1:], pipe.predictions[0, order] - rob, atol=1e-5)
+        np.testing.assert_allclose(edges[:, 1:], u.predictions[0, order] - rob, atol=1e-5)
         rows += n
     assert rows > 0
 

@@ -82,14 +82,15 @@ def test_runs_without_torch():
         sys.modules["torch"] = None  # any `import torch` now raises ImportError
         import numpy as np
         from crowdgrid.envs.uncertainty import UncertaintyPipeline
-        pipe = UncertaintyPipeline(2, 4, predictor="learned")
+        pipe = UncertaintyPipeline(predictor="learned")
+        u = pipe.allocate(2, 4)
         rng = np.random.default_rng(0)
-        pipe.reset(rng)
+        pipe.reset(u, rng)
         pos = rng.normal(size=(2, 4, 2))
         for _ in range(7):
             pos = pos + 0.2
-            pipe.observe(pos, np.ones((2, 4), bool), rng)
-        assert np.isfinite(pipe.predictions).all() and pipe.score_valid.all()
+            pipe.observe(u, pos, np.ones((2, 4), bool), rng)
+        assert np.isfinite(u.predictions).all() and u.score_valid.all()
         from crowdgrid.policies import predictor_training as pt
         try:
             pt.make_model()
