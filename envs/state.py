@@ -36,7 +36,7 @@ def _view(field: str, index: tuple, doc: str) -> property:
 
 @dataclass(slots=True, frozen=True, eq=False)
 class UncertaintyState:
-    """Memory of the predictor and the per-(env, human, k) conformal estimators (crowd.md §3).
+    """Memory of the predictor and the per-(env, human, k) conformal estimators.
 
     Shapes use B envs, N human slots, K prediction steps (0 with ``predictor="none"``) and M conformal
     experts (1 with ``uncertainty="aci"``, else 3); float64 unless noted. The fields cannot be rebound

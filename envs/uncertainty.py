@@ -1,7 +1,7 @@
 """Prediction + online conformal uncertainty for the crowd env, batched over (env, human, step).
 
-Implements ``crowd.md`` §3 and the companion spec ``uncertainty_and_safety.md`` §1–§2.3 (score-space DtACI
-of GenSafeNav, Yao et al., CoRL 2025). Two parts:
+Constant-velocity (or learned) predictions and score-space DtACI radii, one estimator per (human, step k) on
+error radii in metres (GenSafeNav, Yao et al., CoRL 2025). Two parts:
 
 * :class:`crowdgrid.envs.state.UncertaintyState` (``CrowdState.uncertainty``): every array the predictor and
   the conformal estimators remember (history, stored predictions, expert radii and weights, outputs);
@@ -20,12 +20,12 @@ The crowd env calls, at step 7 of its step loop (after respawns):
 1. score the k-step-old predictions, ε_{h,k}(t) = ‖p_h(t) − p̂_{h,k}(t−k)‖, valid only if h was visible at
    t − k and at t with no respawn (or env reset) in between;
 2. update the (h, k) conformal estimator with the valid scores (DtACI: M = 3 experts γ = (0.05, 0.1, 0.2) m,
-   σ = 1e-3, η = 2.72; ``"aci"``: the single-expert quantile tracker of §2.4, γ = 0.1 m);
+   σ = 1e-3, η = 2.72; ``"aci"``: the single-expert quantile tracker (Angelopoulos et al., NeurIPS 2023), γ = 0.1 m);
 3. append p_h(t) to the 5-step history (masked if invisible);
 4. predict p̂_{h,k}(t), k = 1..K, for the visible humans, and publish r_{h,k}(t) = clip(δ, 0, 1) m;
 5. store prediction and radius for scoring k steps later.
 
-The seed (spec §1) cleared histories only on a global reset; here an env's history and estimators are cleared
+The seed cleared histories only on a global reset; here an env's history and estimators are cleared
 on its own reset (auto-reset included) and a human's on its respawn.
 
 ``u.scores``, ``u.score_valid`` and ``u.covered`` expose step 1 (``covered``: ε ≤ the radius published with
@@ -45,7 +45,7 @@ __all__ = ["CV_CONSTS", "UNCERTAINTY_NAMES", "UncertaintyPipeline", "observe_cv_
 
 UNCERTAINTY_NAMES = ("dtaci", "aci", "none")
 _DTACI_GAMMAS = (0.05, 0.1, 0.2)  # [m], GenSafeNav's expert step sizes
-_ACI_GAMMAS = (0.1,)  # [m], single expert = quantile tracker (spec §2.4)
+_ACI_GAMMAS = (0.1,)  # [m], single expert = quantile tracker (conformal PID's, without the integrator)
 _SIGMA = 1e-3
 _ETA = 2.72
 _CLIP = (0.0, 1.0)  # output radius bounds [m]
@@ -241,7 +241,7 @@ def _clear_rows(sel, index, use_index, init_radius, history_mask, past_valid, pr
 
 
 class UncertaintyPipeline:
-    """Predictor + per-(env, human, step) conformal radii (crowd.md §3): settings, constants and the update
+    """Predictor + per-(env, human, step) conformal radii: settings, constants and the update
     functions over an :class:`~crowdgrid.envs.state.UncertaintyState` ``u`` (modified in place).
 
     The pipeline holds no per-env state: :meth:`allocate` gives the arrays of B envs with N human slots, and
