@@ -20,7 +20,8 @@ The crowd env calls, at step 7 of its step loop (after respawns):
 1. score the k-step-old predictions, ε_{h,k}(t) = ‖p_h(t) − p̂_{h,k}(t−k)‖, valid only if h was visible at
    t − k and at t with no respawn (or env reset) in between;
 2. update the (h, k) conformal estimator with the valid scores (DtACI: M = 3 experts γ = (0.05, 0.1, 0.2) m,
-   σ = 1e-3, η = 2.72; ``"aci"``: the single-expert quantile tracker (Angelopoulos et al., NeurIPS 2023), γ = 0.1 m);
+   σ = 1e-3, η = 2.72; ``"aci"``: the single-expert quantile tracker (Angelopoulos et al., NeurIPS 2023),
+   γ = 0.1 m);
 3. append p_h(t) to the 5-step history (masked if invisible);
 4. predict p̂_{h,k}(t), k = 1..K, for the visible humans, and publish r_{h,k}(t) = clip(δ, 0, 1) m;
 5. store prediction and radius for scoring k steps later.
