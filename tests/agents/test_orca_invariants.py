@@ -211,7 +211,7 @@ def test_static_wall_is_respected():
 
 
 def test_circle_crossing_humans_almost_never_collide():
-    """Kernel-level crowd statistic (crowd.md §8.2): physical overlaps among 20 ORCA humans < 1e-4 per
+    """Kernel-level crowd statistic: physical overlaps among 20 ORCA humans < 1e-4 per
     human-step over 200 circle-crossing episodes of 100 steps (env-free; the env test repeats it with
     respawns and goal changes)."""
     rng = np.random.default_rng(11)

@@ -1,11 +1,11 @@
-"""ORCA one-step parity against RVO2 (``pyrvo``, a pybind11 binding of RVO2 2.0), crowd.md §8.1.
+"""ORCA one-step parity against RVO2 (``pyrvo``, a pybind11 binding of RVO2 2.0).
 
 Each step of a pyrvo simulation, pyrvo's own (float32) state, per-agent parameters and preferred velocities
 are fed to both implementations and the new velocities compared (RVO2's ``do_step`` also moves the agents, so
 the comparison always starts from the state read back before the step). Whole trajectories are never compared
-(§8.3: ORCA crowds are chaotic).
+(ORCA crowds are chaotic: branch choices flip on tiny float differences).
 
-Tolerances (§8.1), pooled over all agent-steps of a scenario:
+Tolerances, pooled over all agent-steps of a scenario:
 
 * ≤ 20 agents: |Δv| ≤ 1e-5 m/s in ≥ 99.9 % of agent-steps. |Δv| ≤ 1e-4 in *all* agent-steps where ORCA is
   feasible (RVO2's velocity satisfies all of its own ORCA lines, i.e. LP2 succeeded). Where it is infeasible
@@ -262,7 +262,7 @@ def test_random_states_among_split_obstacles():
     Adversarial on purpose: agents are dropped anywhere, often overlapping an obstacle (collision lines
     through the origin) or between nearly antiparallel edges (sliver-shaped feasible sets), where float32
     and float64 LP decisions legitimately differ. The obstacle lines themselves match RVO2's; hence the
-    looser shares than for the Blocks scenario, which meets the §8.1 tolerance.
+    looser shares than for the Blocks scenario, which meets the ≤ 20-agent tolerance.
     """
     rng = np.random.default_rng(3)
     errs, feas_all = [], []
@@ -330,7 +330,7 @@ def _crowd_statistics(P, V, r, goal):
 
 
 def test_crowd_statistics_match_pyrvo():
-    """§8.2: whole crowds simulated by RVO2 and by our kernel (independent circle-crossing draws, 20 agents,
+    """Whole crowds simulated by RVO2 and by our kernel (independent circle-crossing draws, 20 agents,
     100 steps) have the same distributions of per-episode mean speed, minimum edge distance and mean
     goal-arrival time (two-sample KS, p > 0.01 each)."""
     E, n, T = 60, 20, 100

@@ -46,7 +46,7 @@ def _ensure(module: str, attr: str, fn) -> bool:
 REAL_ORCA = _ensure("crowdgrid.agents.orca", "orca_step", _trivial_orca)
 REAL_SF = _ensure("crowdgrid.agents.social_force", "social_force_step", _trivial_sf)
 
-T_STREAM = 20_000  # length of the synthetic score streams (spec §7: T = 2·10⁴)
+T_STREAM = 20_000  # length of the synthetic score streams (T = 2·10⁴, as the coverage tolerances assume)
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""ACI, DtACI, the quantile tracker and score-space DtACI on synthetic streams (spec §2, §7)."""
+"""ACI, DtACI, the quantile tracker and score-space DtACI on synthetic streams (Gibbs & Candès 2021, 2024)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from crowdgrid.envs.conformal import (
 )
 
 ALPHA = 0.1
-T_STREAM = 20_000  # stream length (spec §7: T = 2·10⁴)
+T_STREAM = 20_000  # stream length (T = 2·10⁴, as the coverage tolerances assume)
 
 
 def shifted_scale(T: int = T_STREAM, period: int = 2000, factor: float = 3.0) -> np.ndarray:
@@ -146,7 +146,7 @@ def _score_space_miscoverage(loss: str, mode: str, seed: int = 1, T: int = T_STR
 
 def test_score_space_dtaci_corrected_vs_seed_loss():
     """Exponential errors with ×3 scale shifts, 10 streams × 2·10⁴: corrected loss 0.10 ± 0.01, the seed's
-    loss > 0.10 (spec §2.3: ≈ 0.101–0.102 vs ≈ 0.108–0.112)."""
+    loss > 0.10 (typically ≈ 0.101–0.102 vs ≈ 0.108–0.112)."""
     corrected = _score_space_miscoverage("corrected", "sample")
     seed = _score_space_miscoverage("seed", "sample")
     assert abs(corrected - ALPHA) <= 0.01, corrected

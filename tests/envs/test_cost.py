@@ -1,4 +1,5 @@
-"""Safety cost against hand-built states with known intrusion depths (spec §4.1, crowd.md §4)."""
+"""Safety cost against hand-built states with known intrusion depths (GenSafeNav, Yao et al., CoRL 2025,
+Eqs. 7–10)."""
 
 from __future__ import annotations
 

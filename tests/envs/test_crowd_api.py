@@ -1,4 +1,5 @@
-"""PettingZoo and Gymnasium compliance over every crowd ID in the registry (spec §8.4, rllib.md §11)."""
+"""PettingZoo and Gymnasium compliance over every crowd ID in the registry (``pettingzoo.test`` and the
+Gymnasium env checker)."""
 
 from __future__ import annotations
 

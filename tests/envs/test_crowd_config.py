@@ -1,4 +1,4 @@
-"""CrowdConfig: presets, validation naming the field, round trip (spec §1, §7)."""
+"""CrowdConfig: presets, validation naming the field, round trip (the scenario settings and the presets)."""
 
 from __future__ import annotations
 

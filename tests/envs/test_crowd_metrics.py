@@ -1,4 +1,5 @@
-"""Crowd metrics (spec crowd.md §5) against hand-built episodes with known answers."""
+"""Crowd metrics (SR/CR/TR, NT, PL, ITR, SD, as in GenSafeNav's tables) against hand-built episodes with
+known answers."""
 
 from __future__ import annotations
 

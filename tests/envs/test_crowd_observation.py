@@ -1,4 +1,5 @@
-"""Observation layout (spec §3): sorting, padding, masks, CV predictions, flat vs dict, docstring."""
+"""Observation layout (CrowdNav++'s keys): sorting, padding, masks, CV predictions, flat vs dict,
+docstring."""
 
 from __future__ import annotations
 

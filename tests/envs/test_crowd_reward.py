@@ -1,4 +1,4 @@
-"""Hand-computed reward, termination/truncation and event tests (spec §2).
+"""Hand-computed reward, termination/truncation and event tests (GenSafeNav's reward).
 
 Set-up: one human driven through the API (``num_human_agents=1``, action 0) so it stays where it is put;
 the robot starts at the origin with its goal 5 m away on +x.

@@ -1,4 +1,5 @@
-"""Scenario samplers (spec §1, §6.3, §6.4): spawn rules, respawn, goal changes, Numba ports vs Python."""
+"""Scenario samplers (circle and square crossing, dense, groups, rushing): spawn rules, respawn, goal
+changes, Numba ports vs Python."""
 
 from __future__ import annotations
 
@@ -108,7 +109,7 @@ def test_groups_spawn_in_formation():
 
 
 def _reference_circle_start(state, b, h, rng, placed):
-    """Plain numpy statement of the circle-crossing spawn rule (spec §1.1): the Numba port's reference."""
+    """Plain numpy statement of the circle-crossing spawn rule: the Numba port's reference."""
     cfg = state.config
     others = np.flatnonzero(placed & (np.arange(placed.size) != h))
     md = state.radius[b, h] + state.radius[b, others] + cfg.spawn_clearance

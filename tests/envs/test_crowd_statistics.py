@@ -1,7 +1,8 @@
-"""Statistical behaviour of the simulated crowd (spec §6.3, §8.2), with the real ORCA kernel.
+"""Statistical behaviour of the simulated crowd (groups, ORCA collision rate), with the real ORCA kernel.
 
-Tolerances are the spec's. Runs use ``predictor="none"`` / ``uncertainty="none"`` (they do not affect the
-humans) and zero robot actions (humans ignore the robot by default), so each env is one 200-step episode.
+Tolerances are the env's stated acceptance bounds. Runs use ``predictor="none"`` / ``uncertainty="none"``
+(they do not affect the humans) and zero robot actions (humans ignore the robot by default), so each env is
+one 200-step episode.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def _gaps(state):
 
 @needs_orca
 def test_orca_humans_almost_never_overlap():
-    # 200 episodes x 200 steps x 20 humans = 800,000 human-steps; spec bound: overlap in < 1e-4 of them.
+    # 200 episodes x 200 steps x 20 humans = 800,000 human-steps; acceptance bound: overlap in < 1e-4 of them.
     B, steps = 200, 200
     state, rngs, urng, _ = make_core(B, seed=0, predictor="none", uncertainty="none", max_steps=steps)
     overlapping = 0
@@ -73,7 +74,7 @@ def _group_stats(state, respawned):
 @needs_orca
 def test_groups_keep_formation_when_walking_freely():
     # One group of 3 per env (N = 3 always partitions into a single 3), no goal changes: the formation law
-    # alone must hold the spec's acceptance (gaps <= 0.3 m in >= 90 % of group-steps, members within 1.5 m
+    # alone must hold the groups acceptance (gaps <= 0.3 m in >= 90 % of group-steps, members within 1.5 m
     # of the centroid in >= 99 %).
     B = 40
     state, rngs, urng, _ = make_core(
@@ -106,7 +107,7 @@ def _crowd_group_run(B=40, steps=200):
 @needs_orca
 def test_groups_in_the_crowd_rarely_overlap_other_groups():
     tot, inter_rate = _crowd_group_run()
-    assert inter_rate < 1e-3, inter_rate  # spec §6.3 acceptance
+    assert inter_rate < 1e-3, inter_rate  # groups acceptance: < 1e-3 per human-step
 
 
 @needs_orca
@@ -114,7 +115,7 @@ def test_groups_in_the_crowd_rarely_overlap_other_groups():
     strict=True,
     reason="known gap: in the 20-human groups preset, crossing groups jam at the centre; ORCA's LP3 then "
     "overrides the formation velocity and the measured shares are ~0.58 (gaps <= 0.3 m) and ~0.84 "
-    "(within 1.5 m), below the spec §6.3 acceptance (0.90 / 0.99); 4-member lines with r = 0.5 m are "
+    "(within 1.5 m), below the groups acceptance (0.90 / 0.99); 4-member lines with r = 0.5 m are "
     "already wider than 1.5 m by construction",
 )
 def test_groups_in_the_crowd_meet_formation_acceptance():

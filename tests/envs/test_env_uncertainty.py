@@ -1,4 +1,4 @@
-"""The pipeline and the cost inside the crowd env (crowd.md §3–§4): coverage in distribution and under the
+"""The pipeline and the cost inside the crowd env: coverage in distribution and under the
 ``rushing`` shift, cost on the returned (terminal) state, the Safety-Gymnasium 6-tuple."""
 
 from __future__ import annotations

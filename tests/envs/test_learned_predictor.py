@@ -1,4 +1,4 @@
-"""The learned predictor: shipped weights, numpy inference without torch, acceptance vs CV (spec §1)."""
+"""The learned predictor: shipped weights, numpy inference without torch, acceptance vs CV."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def test_weights_shipped_small_and_under_100k_parameters():
 
 
 def test_beats_cv_on_held_out_rollouts():
-    """Acceptance (spec §1): ADE and FDE (k = 5) below CV's on held-out in-distribution ORCA rollouts
+    """Acceptance: ADE and FDE (k = 5) below CV's on held-out in-distribution ORCA rollouts
     (a simulator seed never used in training), 20,000 windows."""
     data = pt.generate_windows("default", 20_000, seed=987_654)
     params = lp.LearnedPredictor().params

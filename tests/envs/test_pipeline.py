@@ -1,4 +1,5 @@
-"""Predictors and the UncertaintyPipeline on hand-made tracks (spec §1, §2.3, crowd.md §3).
+"""Predictors and the UncertaintyPipeline on hand-made tracks (constant-velocity prediction, GenSafeNav's
+score-space DtACI with one estimator per (human, step)).
 
 Each test pairs a pipeline (settings, no per-env state) with the UncertaintyState it allocates."""
 

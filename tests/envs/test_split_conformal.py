@@ -1,4 +1,4 @@
-"""Split conformal with the Beta (PAC) correction (spec §3, §7)."""
+"""Split conformal with the Beta (PAC) correction (training-conditional, as in CPNAV)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def test_worked_examples():
     alpha_hat, v, k = beta_adjusted_alpha(500, 0.3, 0.01)
     assert alpha_hat == pytest.approx(0.2515, abs=1e-4)
     assert (v, k) == (126, 375)
-    # P(coverage >= 0.7) = P(Beta(k, n+1-k) >= 0.7) = 0.9923 (spec §3)
+    # P(coverage >= 0.7) = P(Beta(k, n+1-k) >= 0.7) = 0.9923 (n = 500, alpha = 0.3, delta = 0.01)
     assert stats.beta.sf(0.7, k, 501 - k) == pytest.approx(0.9923, abs=1e-4)
     # equivalent test: BinomCDF(k-1; n, 1-alpha) >= 1-delta, and v is the largest such
     assert stats.binom.cdf(k - 1, 500, 0.7) >= 0.99

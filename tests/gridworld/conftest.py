@@ -1,6 +1,6 @@
 """ASCII construction sites for the grid-world tests (``#`` wall, ``.`` free, ``R H O B G`` items).
 
-Coordinates in the tests are ``(x, y)`` = (column, row), origin upper left, as in the spec.
+Coordinates in the tests are ``(x, y)`` = (column, row), origin upper left, as in the env docstring.
 """
 
 from __future__ import annotations
@@ -127,7 +127,8 @@ def _cells(env) -> dict[str, tuple[int, int]]:
 
 
 def _reference_robot_mask(env) -> np.ndarray:
-    """The spec's mask rule, written out independently of the core."""
+    """The mask rule (a move into an object, wall, obstacle or human is masked; connect is masked unless the
+    object is 4-adjacent to the robot), written out independently of the core."""
     c = _cells(env)
     walls = env.grid_state.site.walls
     row = env.grid_state.ints[0]
@@ -166,7 +167,7 @@ def cells():
 
 @pytest.fixture(scope="session")
 def ref_mask():
-    """``ref_mask(env)`` -> the robot mask recomputed from the state by the spec's rule."""
+    """``ref_mask(env)`` -> the robot mask recomputed from the state by the env's masking rule."""
     return _reference_robot_mask
 
 

@@ -1,4 +1,5 @@
-"""One test per rule of the spec, on hand-drawn ASCII sites (conftest.py) with hand-computed outcomes."""
+"""One test per rule of the construction-site grid world, on hand-drawn ASCII sites (conftest.py) with
+hand-computed outcomes."""
 
 from __future__ import annotations
 

@@ -31,7 +31,8 @@ def count_moves(config: GridConfig, decisions_col: int, random_col: int, min_mov
 def test_fraction_of_random_human_moves_is_p_h(p_h):
     randoms, n = count_moves(GridConfig(p_h=p_h), HUMAN_DECISIONS, HUMAN_RANDOM, 20_000)
     estimate = proportion_ci(randoms, n)
-    # spec tolerance 0.02 on >= 5,000 moves; with n >= 20,000 the binomial s.d. is <= 0.0033 (0.02 = 6 s.d.)
+    # acceptance: within 0.02 of p_h on >= 5,000 moves; with n >= 20,000 the binomial s.d. is <= 0.0033
+    # (0.02 = 6 s.d.)
     assert abs(estimate.mean - p_h) <= 0.02, estimate
     if p_h == 0.3:
         assert estimate.low <= 0.3 + 0.01 and estimate.high >= 0.3 - 0.01

@@ -1,7 +1,7 @@
 """Fixtures of the RLlib tests: the tiny masked grid, configs/learners built without Ray, one Ray session.
 
 The suite-wide ``tests/conftest.py`` has already pointed ``HOME`` / ``RAY_TMPDIR`` at a temp dir before any
-Ray import. Unit tests build EnvRunners and Learners in-process (no ``ray.init``, spec ``rllib.md`` §10);
+Ray import. Unit tests build EnvRunners and Learners in-process (no ``ray.init``, so they take seconds);
 only the smoke tests use the session-wide ``ray_session`` fixture.
 """
 

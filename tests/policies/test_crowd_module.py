@@ -1,4 +1,4 @@
-"""The crowd RLModule on synthetic observation batches laid out exactly as crowd spec §3 (no Ray started)."""
+"""The crowd RLModule on synthetic observation batches laid out as the crowd env's (no Ray started)."""
 
 from __future__ import annotations
 
@@ -189,7 +189,7 @@ def test_bad_config_raises_value_error():
 
 
 def test_flat_observation_gives_the_same_outputs_as_dict():
-    """obs_mode="flat" (spec §3 order: 10 + N_o(3K + 3) = 370 values) is split inside the module."""
+    """obs_mode="flat" (the Dict keys in order: 10 + N_o(3K + 3) = 370 values) is split inside the module."""
     keys = ("robot_node", "temporal_edges", "spatial_edges", "conformity_scores", "visible_masks")
     keys += ("detected_human_num",)
     flat_space = gym.spaces.Box(-np.inf, np.inf, (10 + N_O * (3 * K + 3),), np.float32)

@@ -102,6 +102,6 @@ def test_multi_agent_mapping_trains_only_the_robot(ray_session):
         algo.stop()
     learners = result["learners"]
     assert "policy_loss" in learners["robot"]
-    assert "policy_loss" not in learners.get("scripted", {})  # listed by RLlib (spec §3) but never trained
+    assert "policy_loss" not in learners.get("scripted", {})  # frozen: listed by RLlib, never trained
     row = flatten_result(result)
     assert math.isfinite(row["cvf_loss"]) and math.isfinite(row["lambda"])
