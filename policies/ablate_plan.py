@@ -46,7 +46,7 @@ DEFAULT_PRESET = "grid-v3"
 (``docs/results/grid-training.md``)."""
 
 DEFAULT_STOP_TIMESTEPS = 300_000
-"""Training budget per trial [env steps] of the default study (18 trials fit 45 min on 2 free cores)."""
+"""Training budget per trial [env steps] of the default study (its 18 trials took 31 min on 2 cores)."""
 
 EVAL_SEED0 = 10_000
 """First held-out reset seed of the evaluation: every trial plays reset seeds EVAL_SEED0 … + episodes − 1."""
