@@ -59,16 +59,16 @@ from crowdgrid.policies.ablate_plan import (
     EVAL_SEED0,
     AblationFailed,
     Study,
-    _label,
     allowed_fields,
     plan_study,
     run_name,
     setting_preset,
+    trial_label,
 )
 from crowdgrid.policies.ablate_report import (
-    _read_csv,
     curve_band,
     plot_curves,
+    read_csv,
     results_csv,
     results_markdown,
     summarize,
@@ -124,8 +124,8 @@ def _trial(config: dict[str, Any]) -> None:
         # finished before the driver was stopped (Tune had not recorded it yet): report, do not redo
         from crowdgrid.policies.evaluate import summarize_grid
 
-        episodes = _read_csv(run_dir / "evaluation.csv")
-        metrics = _read_csv(run_dir / "metrics.csv") if (run_dir / "metrics.csv").is_file() else [{}]
+        episodes = read_csv(run_dir / "evaluation.csv")
+        metrics = read_csv(run_dir / "metrics.csv") if (run_dir / "metrics.csv").is_file() else [{}]
         summary = {f"eval_{k}": float(v.mean) for k, v in summarize_grid(episodes).items()}
         final = {k: v for k, v in (metrics[-1] if metrics else {}).items() if math.isfinite(v)}
         tune.report({**final, **{k: v for k, v in summary.items() if math.isfinite(v)}, "evaluated": 1})
@@ -202,8 +202,7 @@ def failed_trials(results: Any) -> list[str]:
         if res.error is None:
             continue
         trial = (res.config or {}).get("trial", {})
-        label = f"{_label(trial.get('setting', {}))}, seed {trial.get('seed', '?')}"
-        out.append(f"{label}: {_first_error_line(res.error)}")
+        out.append(f"{trial_label(trial)}: {_first_error_line(res.error)}")
     return out
 
 
@@ -218,8 +217,7 @@ def _progress_callback(total: int) -> Any:
             return 1 + sum(t.status in ("TERMINATED", "ERROR") for t in trials if t is not trial)
 
         def _label(self, trial: Any) -> str:
-            t = trial.config.get("trial", {})
-            return f"{_label(t.get('setting', {}))}, seed {t.get('seed', '?')}"
+            return trial_label(trial.config.get("trial", {}))
 
         def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
             r = trial.last_result or {}

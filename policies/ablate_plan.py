@@ -28,7 +28,10 @@ __all__ = [
     "allowed_fields",
     "plan_study",
     "run_name",
+    "setting_label",
     "setting_preset",
+    "show_value",
+    "trial_label",
 ]
 
 DEFAULT_SETTINGS: tuple[dict[str, Any], ...] = (
@@ -198,7 +201,7 @@ def plan_study(
         p = setting_preset(preset_obj, setting)
         notes = _check_env(env_id, p.env_config)
         if notes:
-            skipped.append(f"{_label(setting)} ({'; '.join(notes)})")
+            skipped.append(f"{setting_label(setting)} ({'; '.join(notes)})")
             continue
         settings.append(setting)
     if not settings:
@@ -230,20 +233,27 @@ def _check_value(env_id: str, preset: Preset, kinds: Mapping[str, str], key: str
                 make_env(env_id, {**preset.env_config, key: value}).close()
     except (ValueError, TypeError) as exc:
         msg = " ".join(str(exc).split())
-        raise ValueError(f"--grid {key}={_show(value)}: {msg}") from None
+        raise ValueError(f"--grid {key}={show_value(value)}: {msg}") from None
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
+    """A setting's value as the tables, labels and folder names print it (lists and dicts as JSON)."""
     return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
 
 
-def _label(setting: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k}={_show(v)}" for k, v in setting.items()) or "(base)"
+def setting_label(setting: Mapping[str, Any]) -> str:
+    """``p_h=0.3, p_o=0`` (``(base)`` for the empty setting)."""
+    return ", ".join(f"{k}={show_value(v)}" for k, v in setting.items()) or "(base)"
+
+
+def trial_label(trial: Mapping[str, Any]) -> str:
+    """``p_h=0.3, p_o=0, seed 1`` for a trial ``{"setting": ..., "seed": ...}`` (:meth:`Study.trials`)."""
+    return f"{setting_label(trial.get('setting', {}))}, seed {trial.get('seed', '?')}"
 
 
 def run_name(setting: Mapping[str, Any], seed: int) -> str:
     """Folder name of a trial's run: ``p_h-0.3_p_o-0-seed1`` (a hash replaces over-long names)."""
-    text = "_".join(f"{k}-{_show(v)}" for k, v in setting.items()) or "base"
+    text = "_".join(f"{k}-{show_value(v)}" for k, v in setting.items()) or "base"
     text = "".join(c if c.isalnum() or c in "-_.=" else "-" for c in text)
     if len(text) > 120:
         text = text[:100] + "-" + hashlib.sha1(text.encode()).hexdigest()[:10]

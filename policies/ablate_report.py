@@ -12,7 +12,15 @@ from typing import Any
 
 from crowdgrid.envs.atomic import atomic_path, write_text_atomic
 from crowdgrid.envs.stats import Estimate, mean_ci, proportion_ci
-from crowdgrid.policies.ablate_plan import EVAL_SEED0, AblationFailed, Study, _label, _show, run_name
+from crowdgrid.policies.ablate_plan import (
+    EVAL_SEED0,
+    AblationFailed,
+    Study,
+    run_name,
+    setting_label,
+    show_value,
+    trial_label,
+)
 
 _METRICS = (
     ("success", "success"),
@@ -24,6 +32,7 @@ _METRICS = (
 )
 
 __all__ = [
+    "read_csv",
     "curve_band",
     "plot_curves",
     "results_csv",
@@ -34,7 +43,7 @@ __all__ = [
 ]
 
 
-def _read_csv(path: Path) -> list[dict[str, float]]:
+def read_csv(path: Path) -> list[dict[str, float]]:
     with path.open(newline="") as fh:
         return [{k: _float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
@@ -52,9 +61,9 @@ def _trial_data(study: Study) -> list[dict[str, Any]]:
         run = study.output / "runs" / run_name(t["setting"], t["seed"])
         path = run / "evaluation.csv"
         if not path.is_file():
-            raise AblationFailed([f"{_label(t['setting'])}, seed {t['seed']}: no evaluation in {run}"])
-        metrics = _read_csv(run / "metrics.csv") if (run / "metrics.csv").is_file() else []
-        data.append({**t, "episodes": _read_csv(path), "metrics": metrics})
+            raise AblationFailed([f"{trial_label(t)}: no evaluation in {run}"])
+        metrics = read_csv(run / "metrics.csv") if (run / "metrics.csv").is_file() else []
+        data.append({**t, "episodes": read_csv(path), "metrics": metrics})
     return data
 
 
@@ -117,7 +126,7 @@ def results_csv(study: Study, rows: Sequence[Mapping[str, Any]]) -> str:
 
     for r in rows:
         s = r["setting"]
-        cells = [_show(s.get(k, "")) for k in axes]
+        cells = [show_value(s.get(k, "")) for k in axes]
         if "algo" not in axes:
             cells.append(study.algo)
         cells += [str(r["seeds"]), str(r["episodes"])]
@@ -149,7 +158,7 @@ def results_markdown(study: Study, rows: Sequence[Mapping[str, Any]], command: s
     ]
     for r in rows:
         s = r["setting"]
-        cells = [_show(s.get(k, "")) for k in axes] + [str(r["seeds"]), str(r["episodes"])]
+        cells = [show_value(s.get(k, "")) for k in axes] + [str(r["seeds"]), str(r["episodes"])]
         for metric, _ in _METRICS:
             seed_ci, ep = r[metric]
             if not math.isfinite(ep.mean):
@@ -240,7 +249,7 @@ def plot_curves(study: Study, path: Path) -> Path:
                         x,
                         mean,
                         color=c,
-                        label=_label(shown),
+                        label=setting_label(shown),
                         lw=1.4,
                         marker="o" if len(x) <= 20 else None,
                         ms=3,

@@ -139,7 +139,7 @@ def test_summary_statistics_and_tables_from_trial_files(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     x, mean, lo, hi = ablate.curve_band(
         [
-            ablate._read_csv(tmp_path / "runs" / ablate.run_name({"p_h": 0.0}, s) / "metrics.csv")
+            ablate.read_csv(tmp_path / "runs" / ablate.run_name({"p_h": 0.0}, s) / "metrics.csv")
             for s in (0, 1)
         ],
         "return_mean",
@@ -167,9 +167,9 @@ def test_tiny_ablation_end_to_end(ray_session, tmp_path, capsys):
     assert "| p_h | seeds | episodes | success |" in paths["md"].read_text()
     for setting in study.settings:
         run = tmp_path / "runs" / ablate.run_name(setting, 0)
-        episodes = ablate._read_csv(run / "evaluation.csv")
+        episodes = ablate.read_csv(run / "evaluation.csv")
         assert [e["seed"] for e in episodes] == [float(ablate.EVAL_SEED0 + i) for i in range(5)]
-        assert ablate._read_csv(run / "metrics.csv")[-1]["timesteps"] >= 200
+        assert ablate.read_csv(run / "metrics.csv")[-1]["timesteps"] >= 200
         assert (run / "checkpoints" / "final").is_dir()
         preset_text = (run / "preset.yaml").read_text()
         assert f"p_h: {setting['p_h']}" in preset_text  # the swept value reached the run
