@@ -65,15 +65,16 @@ def resume_source(run_dir: Path) -> Path | None:
     return legacy if (legacy / "rllib_checkpoint.json").exists() else None
 
 
-def _deadline(text: str | None) -> float | None:
-    """``HH:MM`` (UTC, today) → a ``time.time()`` stamp."""
-    if not text:
-        return None
-    now = dt.datetime.now(dt.timezone.utc)
-    hh, mm = (int(x) for x in text.split(":"))
-    when = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+def _deadline(text: str) -> float:
+    """``HH:MM`` (UTC, today) → a ``time.time()`` stamp; an argparse type, so bad input is one usage line."""
+    try:
+        hh, mm = (int(x) for x in text.split(":"))
+        now = dt.datetime.now(dt.timezone.utc)
+        when = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a time HH:MM (UTC, 00:00 to 23:59)") from None
     if when < now:
-        raise ValueError(f"deadline {text} UTC has passed")
+        raise argparse.ArgumentTypeError(f"{text} UTC has passed (it must be later today)")
     return when.timestamp()
 
 
@@ -83,7 +84,7 @@ def main() -> None:
     parser.add_argument("--env-id", default="crowdgrid/CrowdNav-v0")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--stop-timesteps", type=int, default=2_000_000, help="env steps per run")
-    parser.add_argument("--deadline", default=None, help="stop every run at HH:MM UTC")
+    parser.add_argument("--deadline", type=_deadline, default=None, help="stop every run at HH:MM UTC")
     parser.add_argument("--output", default="runs/crowd")
     parser.add_argument("--save-every", type=int, default=10, help="iterations between module saves")
     parser.add_argument(
@@ -155,7 +156,8 @@ def main() -> None:
     )
 
     torch.set_num_threads(args.threads)
-    deadline = _deadline(args.deadline)
+    deadline = args.deadline
+    deadline_text = time.strftime("%H:%M", time.gmtime(deadline)) if deadline is not None else None
     ensure_ray(num_cpus=2)
     runs = {}
     env_overrides = _env_overrides(args.set)
@@ -172,6 +174,7 @@ def main() -> None:
     extra = "".join(f" --set {x}" for x in args.set) + "".join(f" --lagrange {x}" for x in args.lagrange)
     extra += "".join(f" --override {x}" for x in args.override)
     extra += f" --tag {args.tag}" if args.tag else ""
+    extra += f" --deadline {deadline_text}" if deadline_text else ""
     for preset_name in args.presets:
         preset = get_preset(preset_name)
         algo_name = CROWD_ALGOS.get(preset_name, "ppo")
@@ -180,7 +183,7 @@ def main() -> None:
             preset = preset.replace(env_config={**preset.env_config, **env_overrides})
         if lagrange_overrides:
             if not preset.lagrange:
-                raise ValueError(f"--lagrange given but preset {preset_name!r} trains with plain PPO")
+                parser.error(f"--lagrange: preset {preset_name!r} trains with plain PPO (no Lagrangian settings)")
             preset = preset.replace(lagrange={**preset.lagrange, **lagrange_overrides})
         if model_overrides:
             preset = preset.replace(model_config={**preset.model_config, **model_overrides})
@@ -191,7 +194,7 @@ def main() -> None:
         with (out / "command.txt").open("a" if args.resume else "w") as cmd:
             cmd.write(
                 f"python examples/train_crowd.py --presets {' '.join(args.presets)} --seed {args.seed} "
-                f"--stop-timesteps {args.stop_timesteps} --deadline {args.deadline} --output {args.output}"
+                f"--stop-timesteps {args.stop_timesteps} --output {args.output}"
                 + (f" --init-from {args.init_from}" if args.init_from else "")
                 + extra
                 + "\n"

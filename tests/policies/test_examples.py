@@ -130,6 +130,8 @@ def test_train_crowd_resumes_from_its_full_checkpoint(tmp_path):
     _run("train_crowd.py", *tiny, "--stop-timesteps", "64", tmp_path=tmp_path)
     first = rows()
     n1 = len(first)
+    recorded = (run / "command.txt").read_text().splitlines()[0]  # replayable: no "--deadline None"
+    assert recorded.startswith("python examples/train_crowd.py --presets ours") and "--deadline" not in recorded
     assert sorted(p.name for p in ckpts.iterdir()) == ["final", f"iter_{n1:06d}"]  # keep 1, no temp
     final = runs.is_complete(ckpts / "final")
     assert final is not None and final.iteration == n1 and final.timesteps == float(first[-1]["timesteps"])
@@ -195,3 +197,22 @@ def test_train_crowd_resume_source_prefers_marked_checkpoints_then_the_old_layou
 
     runs.write_checkpoint(save, run / "checkpoints", "iter_000003", 3, 96.0)
     assert mod.resume_source(run) == run / "checkpoints" / "iter_000003"
+
+
+@pytest.mark.parametrize(
+    ("value", "message"), [("None", "is not a time HH:MM"), ("25:00", "is not a time HH:MM"), ("00:00", "has passed")]
+)
+def test_train_crowd_rejects_a_bad_deadline_in_one_line(tmp_path, value, message):
+    """A bad ``--deadline`` is one usage line naming the flag and the allowed form, exit 2, before Ray starts
+    and before any run folder is written."""
+    import datetime as dt
+
+    if value == "00:00" and dt.datetime.now(dt.timezone.utc).strftime("%H:%M") == "00:00":
+        pytest.skip("00:00 UTC is not yet in the past")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "train_crowd.py"), "--deadline", value, "--output", "out"],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"argument --deadline: {value!r}" in proc.stderr or f"--deadline: {value} UTC" in proc.stderr
+    assert message in proc.stderr and not (tmp_path / "out").exists()
