@@ -4,8 +4,8 @@ On a machine shared with other jobs single benchmark runs swing by ±15 %, so be
 this script: each round runs the ``bench/crowd_hotpath.py`` blocks (PettingZoo env, ``metrics=True``,
 batched core at B = 1, 64, 256; ``reset:<scenario>`` / ``respawn:<scenario>`` / ``attributes:<scenario>``:
 calls per second of one scenario sampler, e.g. ``reset:square``) once in a subprocess importing checkout A,
-then once importing checkout B, and it reports the median over rounds of the per-CPU-second rates
-(``time.process_time``) and the wall rates.
+then once importing checkout B (B first in every second round), and it reports the median over rounds of the per-CPU-second rates
+(``time.process_time``) and the wall rates, and the median and range over rounds of each round's B/A ratio.
 
 A checkout is a directory whose ``crowdgrid`` entry is the package root (the repo root is the package root,
 so make one with ``git worktree add /tmp/ab/base <rev> && mkdir /tmp/ab/basepkg &&
@@ -67,20 +67,27 @@ def main() -> None:
     p.add_argument("--modes", nargs="+", default=["pz", "pzm", "b1", "b64", "b256"])
     args = p.parse_args()
     results: dict[str, list[dict]] = {"A": [], "B": []}
-    for r in range(args.rounds):
-        for name, path in (("A", args.a), ("B", args.b)):
+    for path in (args.a, args.b):  # unmeasured: fills each checkout's Numba cache, so no round compiles
+        _run(path, args.modes, 1, 0.1)
+    for r in range(args.rounds):  # A B, B A, A B, ...: a drift during a round hits both arms alike
+        pair = (("A", args.a), ("B", args.b))
+        for name, path in pair if r % 2 == 0 else pair[::-1]:
             res = _run(path, args.modes, args.runs, args.seconds)
             results[name].append(res)
             print(f"round {r + 1} {name}: load {res['load']:.1f} ({res['file']})", flush=True)
-    print(f"\nmedian over {args.rounds} interleaved rounds ({args.runs} x {args.seconds} s runs each)")
+    print(f"\nmedian over {args.rounds} interleaved rounds ({args.runs} x {args.seconds} s runs each); B/A per round: "
+          "the ratio of the two arms of each round (median, and min-max over rounds)")
     head = f"{'A wall':>10s}{'A per CPU-s':>14s}{'B wall':>10s}{'B per CPU-s':>14s}{'B/A CPU':>9s}"
+    head += f"{'B/A per round':>22s}"
     print(f"{'mode':16s}{head}")
     for m in args.modes:
         aw = statistics.median(x[m][0] for x in results["A"])
         ac = statistics.median(x[m][1] for x in results["A"])
         bw = statistics.median(x[m][0] for x in results["B"])
         bc = statistics.median(x[m][1] for x in results["B"])
-        print(f"{m:16s}{aw:>10,.0f}{ac:>14,.0f}{bw:>10,.0f}{bc:>14,.0f}{bc / ac:>9.2f}")
+        paired = [b[m][1] / a[m][1] for a, b in zip(results["A"], results["B"])]
+        spread = f"{statistics.median(paired):.2f} [{min(paired):.2f}, {max(paired):.2f}]"
+        print(f"{m:16s}{aw:>10,.0f}{ac:>14,.0f}{bw:>10,.0f}{bc:>14,.0f}{bc / ac:>9.2f}{spread:>22s}")
 
 
 if __name__ == "__main__":
