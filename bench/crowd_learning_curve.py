@@ -173,12 +173,20 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (each with metrics.csv)")
     parser.add_argument("--competence", type=float, default=0.9, help="training success that counts")
     parser.add_argument("--output", type=Path, default=None, help="PNG of the curves")
+    parser.add_argument(
+        "--labels", nargs="+", default=None, help="one name per run for the tables and the legend (default: "
+        "<parent>/<run folder>)"
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.labels is not None and len(args.labels) != len(args.runs):
+        parser.error(f"--labels: {len(args.labels)} names for {len(args.runs)} runs (give one per run)")
     for run in args.runs:
         if not (run / "metrics.csv").exists():
             parser.error(f"{run}: no metrics.csv")
     seeds = seed_curves()
     summaries = [summarise(read_run(r), args.competence) for r in args.runs]
+    for s, label in zip(summaries, args.labels or ()):
+        s["name"] = label
     names = ["seed (Ours_GST)", *(s["name"] for s in summaries)]
     print("training return, mean of the last 500 episodes, at env-step budgets")
     print("| budget | " + " | ".join(names) + " |")

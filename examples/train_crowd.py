@@ -175,6 +175,7 @@ def main() -> None:
     extra += "".join(f" --override {x}" for x in args.override)
     extra += f" --tag {args.tag}" if args.tag else ""
     extra += f" --deadline {deadline_text}" if deadline_text else ""
+    extra += " --resume" if args.resume else ""
     for preset_name in args.presets:
         preset = get_preset(preset_name)
         algo_name = CROWD_ALGOS.get(preset_name, "ppo")
