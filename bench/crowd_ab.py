@@ -4,8 +4,9 @@ On a machine shared with other jobs single benchmark runs swing by ±15 %, so be
 this script: each round runs the ``bench/crowd_hotpath.py`` blocks (PettingZoo env, ``metrics=True``,
 batched core at B = 1, 64, 256; ``reset:<scenario>`` / ``respawn:<scenario>`` / ``attributes:<scenario>``:
 calls per second of one scenario sampler, e.g. ``reset:square``) once in a subprocess importing checkout A,
-then once importing checkout B (B first in every second round), and it reports the median over rounds of the per-CPU-second rates
-(``time.process_time``) and the wall rates, and the median and range over rounds of each round's B/A ratio.
+then once importing checkout B (B first in every second round), and it reports the median over rounds of the
+per-CPU-second rates (``time.process_time``) and the wall rates, and the median and range over rounds of each
+round's B/A ratio.
 
 A checkout is a directory whose ``crowdgrid`` entry is the package root (the repo root is the package root,
 so make one with ``git worktree add /tmp/ab/base <rev> && mkdir /tmp/ab/basepkg &&
@@ -75,8 +76,8 @@ def main() -> None:
             res = _run(path, args.modes, args.runs, args.seconds)
             results[name].append(res)
             print(f"round {r + 1} {name}: load {res['load']:.1f} ({res['file']})", flush=True)
-    print(f"\nmedian over {args.rounds} interleaved rounds ({args.runs} x {args.seconds} s runs each); B/A per round: "
-          "the ratio of the two arms of each round (median, and min-max over rounds)")
+    print(f"\nmedian over {args.rounds} interleaved rounds ({args.runs} x {args.seconds} s runs each); B/A "
+          "per round: the ratio of the two arms of each round (median, and min-max over rounds)")  # fmt: skip
     head = f"{'A wall':>10s}{'A per CPU-s':>14s}{'B wall':>10s}{'B per CPU-s':>14s}{'B/A CPU':>9s}"
     head += f"{'B/A per round':>22s}"
     print(f"{'mode':16s}{head}")

@@ -184,7 +184,7 @@ def main() -> None:
             preset = preset.replace(env_config={**preset.env_config, **env_overrides})
         if lagrange_overrides:
             if not preset.lagrange:
-                parser.error(f"--lagrange: preset {preset_name!r} trains with plain PPO (no Lagrangian settings)")
+                parser.error(f"--lagrange: preset {preset_name!r} trains with plain PPO (no Lagrangian)")
             preset = preset.replace(lagrange={**preset.lagrange, **lagrange_overrides})
         if model_overrides:
             preset = preset.replace(model_config={**preset.model_config, **model_overrides})

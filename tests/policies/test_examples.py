@@ -131,7 +131,8 @@ def test_train_crowd_resumes_from_its_full_checkpoint(tmp_path):
     first = rows()
     n1 = len(first)
     recorded = (run / "command.txt").read_text().splitlines()[0]  # replayable: no "--deadline None"
-    assert recorded.startswith("python examples/train_crowd.py --presets ours") and "--deadline" not in recorded
+    assert recorded.startswith("python examples/train_crowd.py --presets ours")
+    assert "--deadline" not in recorded
     assert sorted(p.name for p in ckpts.iterdir()) == ["final", f"iter_{n1:06d}"]  # keep 1, no temp
     final = runs.is_complete(ckpts / "final")
     assert final is not None and final.iteration == n1 and final.timesteps == float(first[-1]["timesteps"])
@@ -200,7 +201,8 @@ def test_train_crowd_resume_source_prefers_marked_checkpoints_then_the_old_layou
 
 
 @pytest.mark.parametrize(
-    ("value", "message"), [("None", "is not a time HH:MM"), ("25:00", "is not a time HH:MM"), ("00:00", "has passed")]
+    ("value", "message"),
+    [("None", "is not a time HH:MM"), ("25:00", "is not a time HH:MM"), ("00:00", "has passed")],
 )
 def test_train_crowd_rejects_a_bad_deadline_in_one_line(tmp_path, value, message):
     """A bad ``--deadline`` is one usage line naming the flag and the allowed form, exit 2, before Ray starts
