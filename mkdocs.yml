@@ -63,5 +63,5 @@ nav:
       - Crowd training against the seed's curve: results/crowd-training-seed-parity.md
       - Crowd training at the seed's SGD rate: results/crowd-training-sgd-steps.md
       - "Crowd training: the three variants at 2 M steps": results/crowd-training-variants.md
-      - "Crowd training: ours at 5 M steps": results/crowd-training-5m.md
+      - "Crowd training: the three variants at 5 M steps": results/crowd-training-5m.md
       - Reliability (kills, soak, config fuzz): results/reliability.md
