@@ -70,8 +70,8 @@ def main() -> None:
     results: dict[str, list[dict]] = {"A": [], "B": []}
     for path in (args.a, args.b):  # unmeasured: fills each checkout's Numba cache, so no round compiles
         _run(path, args.modes, 1, 0.1)
+    pair = (("A", args.a), ("B", args.b))
     for r in range(args.rounds):  # A B, B A, A B, ...: a drift during a round hits both arms alike
-        pair = (("A", args.a), ("B", args.b))
         for name, path in pair if r % 2 == 0 else pair[::-1]:
             res = _run(path, args.modes, args.runs, args.seconds)
             results[name].append(res)

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/ship_pretrained.py --runs runs/crowd --presets ours rl_no_aci --suffix -cv
+    python tools/ship_pretrained.py --runs runs/crowd --presets ours rl_no_aci --suffix=-cv
 
 Each ``<runs>/<preset>/module`` becomes ``pretrained/<preset><suffix>/`` with an ``info.json`` recording the
 preset, algorithm, seed, env steps trained (last row of ``metrics.csv``), the env configuration the policy

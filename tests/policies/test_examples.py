@@ -206,11 +206,7 @@ def test_train_crowd_resume_source_prefers_marked_checkpoints_then_the_old_layou
 )
 def test_train_crowd_rejects_a_bad_deadline_in_one_line(tmp_path, value, message):
     """A bad ``--deadline`` is one usage line naming the flag and the allowed form, exit 2, before Ray starts
-    and before any run folder is written."""
-    import datetime as dt
-
-    if value == "00:00" and dt.datetime.now(dt.timezone.utc).strftime("%H:%M") == "00:00":
-        pytest.skip("00:00 UTC is not yet in the past")
+    and before any run folder is written. ("00:00" today is in the past from 00:00:00.000001 UTC on.)"""
     proc = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "train_crowd.py"), "--deadline", value, "--output", "out"],
         capture_output=True, text=True, timeout=120, cwd=tmp_path,
