@@ -20,6 +20,9 @@ Outputs in ``DIR``:
   metrics, RLlib's mean over the last 100 episodes), one colour per setting, mean ± 95 % t-interval over
   seeds, reward left and illegal moves right as in the paper; one row with the full range, one with
   outliers ignored in the chart scaling (Tukey's fences, 1.5 IQR), per obstacle value when it varies.
+* ``final.png`` (when a numeric field has ≥ 3 grid values, e.g. ``--grid p_h=0,0.1,…,0.5``): the greedy
+  evaluation's success, illegal moves and return against that field, one line per combination of the
+  other varying fields, with 95 % error bars over the seeds.
 * ``study.json`` (what was asked), ``runs/<setting>-seed<S>/`` (each trial's run folder: ``run.json``,
   ``preset.yaml``, ``metrics.csv``, ``checkpoints/``, ``evaluation.csv`` with one row per episode,
   ``trial.json`` naming the Ray node and process that ran it) and
@@ -67,11 +70,14 @@ from crowdgrid.policies.ablate_plan import (
 )
 from crowdgrid.policies.ablate_report import (
     curve_band,
+    final_series,
     plot_curves,
+    plot_final,
     read_csv,
     results_csv,
     results_markdown,
     summarize,
+    sweep_axis,
     tukey_limits,
     write_outputs,
 )
@@ -88,13 +94,16 @@ __all__ = [
     "ablate",
     "allowed_fields",
     "curve_band",
+    "final_series",
     "plan_study",
     "plot_curves",
+    "plot_final",
     "results_csv",
     "results_markdown",
     "run_name",
     "setting_preset",
     "summarize",
+    "sweep_axis",
     "tukey_limits",
     "write_outputs",
 ]
@@ -377,8 +386,8 @@ def run_command(args: Any) -> int:
               "command to retry them (finished trials are kept).", file=sys.stderr)  # fmt: skip
         return 1
     print((study.output / "results.md").read_text(), end="")
-    for key in ("csv", "md", "png"):
-        print(f"wrote {paths[key]}")
+    for path in paths.values():
+        print(f"wrote {path}")
     return 0
 
 

@@ -1,5 +1,6 @@
 """The results of a ``crowdgrid ablate`` study: per-setting summaries with confidence intervals,
-``results.csv`` / ``results.md`` and ``curves.png``, read from the trials' files in the study folder."""
+``results.csv`` / ``results.md``, ``curves.png`` and, for a sweep over a numeric field, ``final.png``, read
+from the trials' files in the study folder."""
 
 from __future__ import annotations
 
@@ -34,10 +35,13 @@ _METRICS = (
 __all__ = [
     "read_csv",
     "curve_band",
+    "final_series",
     "plot_curves",
+    "plot_final",
     "results_csv",
     "results_markdown",
     "summarize",
+    "sweep_axis",
     "tukey_limits",
     "write_outputs",
 ]
@@ -280,12 +284,96 @@ def plot_curves(study: Study, path: Path) -> Path:
     return path
 
 
+def sweep_axis(study: Study) -> str | None:
+    """The numeric grid field with the most distinct values, if it has at least 3 (``final.png`` plots the
+    final metrics against it); ``None`` otherwise. Booleans are not numeric here."""
+    best, count = None, 2
+    for key in _axes(study):
+        values = [s[key] for s in study.settings if key in s]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            continue
+        if len(set(values)) > count:
+            best, count = key, len(set(values))
+    return best
+
+
+def final_series(
+    study: Study, rows: Sequence[Mapping[str, Any]], axis: str, metric: str
+) -> list[tuple[dict[str, Any], list[float], list[Estimate]]]:
+    """``metric`` of the :func:`summarize` rows against ``axis``: one ``(other fields, x, estimates)`` per
+    combination of the other fields that vary, x ascending. Each estimate has the pooled episodes' mean and
+    the seeds' 95 % t-interval (the episodes' interval with one seed)."""
+    def varies(key: str) -> bool:
+        return len({show_value(s.get(key)) for s in study.settings}) > 1
+
+    varying = [k for k in _axes(study) if k != axis and varies(k)]
+    series: dict[tuple[str, ...], tuple[dict[str, Any], list[tuple[float, Estimate]]]] = {}
+    for r in rows:
+        s = r["setting"]
+        if axis not in s:
+            continue
+        others = {k: s[k] for k in varying if k in s}
+        key = tuple(show_value(others.get(k, "")) for k in varying)
+        seed_ci, ep = r[metric]
+        if seed_ci.n > 1 and math.isfinite(seed_ci.low):
+            est = Estimate(ep.mean, seed_ci.low, seed_ci.high, seed_ci.n)
+        else:
+            est = ep
+        series.setdefault(key, (others, []))[1].append((float(s[axis]), est))
+    out = []
+    for others, points in series.values():
+        points.sort(key=lambda p: p[0])
+        out.append((others, [x for x, _ in points], [e for _, e in points]))
+    return out
+
+
+def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path: Path) -> Path:
+    """Write ``final.png``: success, illegal moves and return of the greedy evaluation against ``axis``, one
+    line per combination of the other varying fields, with 95 % error bars (over seeds; over episodes with
+    one seed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("success", "success"), ("illegal", "illegal moves / episode"), ("return", "return")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, (metric, ylabel) in zip(axes[0], panels, strict=True):
+        for others, x, est in final_series(study, rows, axis, metric):
+            mean = [e.mean for e in est]
+            err = [[e.mean - e.low for e in est], [e.high - e.mean for e in est]]
+            label = setting_label(others) if others else None
+            ax.errorbar(x, mean, yerr=err, marker="o", ms=4, capsize=3, lw=1.4, label=label)
+        ax.set_xlabel(axis)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        if ax is axes[0][0] and len(final_series(study, rows, axis, metric)) > 1:
+            ax.legend(fontsize=8)
+    ci = f"95 % CI over {study.seeds} seeds" if study.seeds > 1 else "95 % CI over the episodes (one seed)"
+    fig.suptitle(
+        f"{study.env_id}, {study.algo}, {study.stop_timesteps:,} env steps: greedy evaluation of the final "
+        f"checkpoints ({study.eval_episodes} episodes per trial), mean ± {ci}",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
 def write_outputs(study: Study, command: str = "") -> dict[str, Path]:
-    """Write ``results.csv``, ``results.md`` and ``curves.png`` from the trials' files in ``study.output``."""
+    """Write ``results.csv``, ``results.md``, ``curves.png`` and, when :func:`sweep_axis` finds a numeric
+    field with ≥ 3 values, ``final.png`` (key ``"final"``) from the trials' files in ``study.output``."""
     out = study.output
     rows = summarize(study)
     paths = {"csv": out / "results.csv", "md": out / "results.md", "png": out / "curves.png"}
     plot_curves(study, paths["png"])
+    axis = sweep_axis(study)
+    if axis is not None:
+        paths["final"] = plot_final(study, rows, axis, out / "final.png")
     write_text_atomic(paths["csv"], results_csv(study, rows))
     write_text_atomic(paths["md"], results_markdown(study, rows, command))
     return paths

@@ -148,6 +148,38 @@ def test_summary_statistics_and_tables_from_trial_files(tmp_path):
     assert ablate.tukey_limits([0, 0.1, 0.1, 0.2, 0.1, 50.0])[1] < 50.0
 
 
+def test_final_metrics_against_a_numeric_sweep_axis(tmp_path):
+    """A p_h sweep (3 values) x p_o (2 values): ``final.png`` plots one line per p_o, x ascending, with the
+    seeds' t-interval; a study with two values per axis has no sweep axis."""
+    grid = {"obstacle": [True], "p_h": [0.3, 0.0, 0.1], "p_o": [0.0, 0.3]}
+    study = ablate.plan_study(GRID, grid, output=tmp_path, preset="tiny", seeds=2, eval_episodes=2)
+    assert ablate.sweep_axis(study) == "p_h"
+    for setting in study.settings:
+        for seed in (0, 1):
+            run = tmp_path / "runs" / ablate.run_name(setting, seed)
+            run.mkdir(parents=True)
+            v = 10 * setting["p_h"] + setting["p_o"] + seed  # seeds differ by 1
+            rows = [
+                {"seed": 10_000 + i, "success": 1.0, "steps": 5.0, "illegal": v, "collisions": v,
+                 "masked_moves": 0.0, "return": 0.9, "cost": v}
+                for i in range(2)
+            ]  # fmt: skip
+            ablate._write_csv(run / "evaluation.csv", rows, ablate.EVAL_COLUMNS)
+            ablate._write_csv(run / "metrics.csv", [{"timesteps": 256, "return_mean": 0.5, "illegal": v}])
+    rows = ablate.summarize(study)
+    series = ablate.final_series(study, rows, "p_h", "illegal")
+    assert [others for others, _, _ in series] == [{"p_o": 0.0}, {"p_o": 0.3}]  # obstacle is constant
+    others, x, est = series[1]
+    assert x == [0.0, 0.1, 0.3]
+    assert [e.mean for e in est] == pytest.approx([0.8, 1.8, 3.8])  # 10 p_h + 0.3 + mean seed 0.5
+    # t(0.975, 1) * sd([v, v + 1]) / sqrt(2) = 12.706 * 0.5
+    assert est[0].high - est[0].mean == pytest.approx(6.3531, rel=1e-4)
+    paths = ablate.write_outputs(study)
+    assert paths["final"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    two = ablate.plan_study(GRID, {"p_h": [0.0, 0.3]}, output=tmp_path / "two", preset="tiny")
+    assert ablate.sweep_axis(two) is None
+
+
 # --- Tune runs ---
 
 
