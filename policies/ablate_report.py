@@ -303,6 +303,7 @@ def final_series(
     """``metric`` of the :func:`summarize` rows against ``axis``: one ``(other fields, x, estimates)`` per
     combination of the other fields that vary, x ascending. Each estimate has the pooled episodes' mean and
     the seeds' 95 % t-interval (the episodes' interval with one seed)."""
+
     def varies(key: str) -> bool:
         return len({show_value(s.get(key)) for s in study.settings}) > 1
 
