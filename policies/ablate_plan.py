@@ -195,15 +195,26 @@ def plan_study(
         axes_settings = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     settings: list[dict[str, Any]] = []
     skipped: list[str] = []
+    ignored: set[str] = set()
     for setting in axes_settings:
         for key, value in setting.items():  # one value at a time: the message names the culprit
             _check_value(env_id, preset_obj, kinds, key, value)
+        unused = [k for k in setting if kinds[k] == "lagrange" and setting.get("algo", algo) == "ppo"]
+        if unused:  # plain PPO ignores the Lagrangian settings: one PPO setting, not one per value
+            kept = {k: v for k, v in setting.items() if k not in unused}
+            if not kept or kept in settings:
+                skipped.append(f"{setting_label(setting)} ({', '.join(unused)} has no effect with algo ppo)")
+                continue
+            ignored.update(unused)
+            setting = kept
         p = setting_preset(preset_obj, setting)
         notes = _check_env(env_id, p.env_config)
         if notes:
             skipped.append(f"{setting_label(setting)} ({'; '.join(notes)})")
             continue
         settings.append(setting)
+    if ignored:
+        skipped.append(f"{', '.join(sorted(ignored))} left out of the algo ppo settings (no effect with ppo)")
     if not settings:
         raise ValueError("every --grid combination has a field without effect: " + "; ".join(skipped))
     out = Path(output)

@@ -53,9 +53,27 @@ def test_grid_axes_are_crossed_and_ineffective_combinations_dropped(tmp_path):
         GRID, {"obstacle": [False, True], "p_o": [0.0, 0.3], "cost_limit": [0.1]}, output=tmp_path / "s"
     )
     assert [(s["obstacle"], s["p_o"]) for s in study.settings] == [(False, 0.0), (True, 0.0), (True, 0.3)]
-    assert len(study.skipped) == 1 and "p_o" in study.skipped[0]
+    assert len(study.skipped) == 2 and "p_o" in study.skipped[0]
+    assert "cost_limit left out of the algo ppo settings" in study.skipped[1]
+    assert all("cost_limit" not in s for s in study.settings)  # plain PPO ignores it
     p = ablate.setting_preset(study.preset, {"p_h": 0.1, "lr": 1e-3, "cost_limit": 0.2, "algo": "ppo"})
     assert p.env_config["p_h"] == 0.1 and p.lr == 1e-3 and p.lagrange["cost_limit"] == 0.2
+
+
+def test_lagrangian_settings_are_not_crossed_with_plain_ppo(tmp_path):
+    """algo=ppo,ppo-lag x cost_limit=0.05,0.1: one PPO setting and two PPO-Lag ones (3 settings, not 4)."""
+    study = ablate.plan_study(
+        GRID, {"algo": ["ppo", "ppo-lag"], "cost_limit": [0.05, 0.1]}, output=tmp_path / "s"
+    )
+    assert study.settings == [
+        {"algo": "ppo"},
+        {"algo": "ppo-lag", "cost_limit": 0.05},
+        {"algo": "ppo-lag", "cost_limit": 0.1},
+    ]
+    assert len(study.trials()) == 9
+    assert any("algo=ppo, cost_limit=0.1" in n and "no effect with algo ppo" in n for n in study.skipped)
+    lag = ablate.plan_study(GRID, {"cost_limit": [0.05, 0.1]}, algo="ppo-lag", output=tmp_path / "l")
+    assert [s["cost_limit"] for s in lag.settings] == [0.05, 0.1] and not lag.skipped
 
 
 @pytest.mark.parametrize(
