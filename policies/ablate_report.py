@@ -275,6 +275,13 @@ def plot_curves(study: Study, path: Path) -> Path:
         f"mean ± 95 % CI over {study.seeds} seed(s)",
         fontsize=11,
     )
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write atomically and close a figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     try:
         with atomic_path(path) as tmp:
@@ -356,13 +363,7 @@ def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path:
         f"checkpoints ({study.eval_episodes} episodes per trial), mean ± {ci}",
         fontsize=10,
     )
-    fig.tight_layout()
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110)
-    finally:
-        plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_outputs(study: Study, command: str = "") -> dict[str, Path]:
