@@ -335,6 +335,12 @@ def final_series(
     return out
 
 
+def _gap(a: float, b: float) -> float:
+    """``a - b`` as an error-bar length: never negative, 0 where either end is undefined."""
+    d = a - b
+    return d if math.isfinite(d) and d > 0 else 0.0
+
+
 def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path: Path) -> Path:
     """Write ``final.png``: success, illegal moves and return of the greedy evaluation against ``axis``, one
     line per combination of the other varying fields, with 95 % error bars (over seeds; over episodes with
@@ -349,7 +355,8 @@ def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path:
     for ax, (metric, ylabel) in zip(axes[0], panels, strict=True):
         for others, x, est in final_series(study, rows, axis, metric):
             mean = [e.mean for e in est]
-            err = [[e.mean - e.low for e in est], [e.high - e.mean for e in est]]
+            # Clipped at 0: rounding can put a zero-width interval's end a hair inside the mean.
+            err = [[_gap(e.mean, e.low) for e in est], [_gap(e.high, e.mean) for e in est]]
             label = setting_label(others) if others else None
             ax.errorbar(x, mean, yerr=err, marker="o", ms=4, capsize=3, lw=1.4, label=label)
         ax.set_xlabel(axis)

@@ -198,6 +198,27 @@ def test_final_metrics_against_a_numeric_sweep_axis(tmp_path):
     assert ablate.sweep_axis(two) is None
 
 
+def test_final_plot_with_one_seed_and_degenerate_intervals(tmp_path):
+    """One seed, no success and constant metrics (the resume test's tiny study): the episodes' intervals have
+    zero width or a Wilson end a rounding error away from the mean, and ``final.png`` is still written."""
+    study = ablate.plan_study(GRID, {"p_h": [0.0, 0.1, 0.3]}, output=tmp_path, preset="tiny", seeds=1,
+                              eval_episodes=3)  # fmt: skip
+    for setting in study.settings:
+        run = tmp_path / "runs" / ablate.run_name(setting, 0)
+        run.mkdir(parents=True)
+        rows = [
+            {"seed": 10_000 + i, "success": float(setting["p_h"] == 0.3 and i == 0), "steps": 40.0,
+             "illegal": 0.0, "collisions": 0.0, "masked_moves": 0.0, "return": -0.4, "cost": 0.0}
+            for i in range(3)
+        ]  # fmt: skip
+        ablate._write_csv(run / "evaluation.csv", rows, ablate.EVAL_COLUMNS)
+        ablate._write_csv(run / "metrics.csv", [{"timesteps": 256, "return_mean": -0.4, "illegal": 0.0}])
+    paths = ablate.write_outputs(study)
+    assert paths["final"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ((_, x, est),) = ablate.final_series(study, ablate.summarize(study), "p_h", "success")
+    assert x == [0.0, 0.1, 0.3] and [e.mean for e in est] == pytest.approx([0.0, 0.0, 1 / 3])
+
+
 # --- Tune runs ---
 
 
