@@ -58,6 +58,7 @@ nav:
       - Grid-world training: results/grid-training.md
       - Grid-world ablation and calibrated sets: results/grid-ablation.md
       - Crowd baselines and throughput: results/crowd-baselines-throughput.md
+      - "Seed baseline planners: 500 episodes": results/crowd-seed-planners.md
       - Learned predictor, coverage, overhead: results/uncertainty.md
       - Crowd policy training: results/crowd-policy.md
       - Crowd training against the seed's curve: results/crowd-training-seed-parity.md
