@@ -353,7 +353,8 @@ def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path:
     panels = [("success", "success"), ("illegal", "illegal moves / episode"), ("return", "return")]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
     for ax, (metric, ylabel) in zip(axes[0], panels, strict=True):
-        for others, x, est in final_series(study, rows, axis, metric):
+        series = final_series(study, rows, axis, metric)
+        for others, x, est in series:
             mean = [e.mean for e in est]
             # Clipped at 0: rounding can put a zero-width interval's end a hair inside the mean.
             err = [[_gap(e.mean, e.low) for e in est], [_gap(e.high, e.mean) for e in est]]
@@ -362,7 +363,7 @@ def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path:
         ax.set_xlabel(axis)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        if ax is axes[0][0] and len(final_series(study, rows, axis, metric)) > 1:
+        if ax is axes[0][0] and len(series) > 1:
             ax.legend(fontsize=8)
     ci = f"95 % CI over {study.seeds} seeds" if study.seeds > 1 else "95 % CI over the episodes (one seed)"
     fig.suptitle(
