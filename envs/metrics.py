@@ -23,13 +23,16 @@ SD [m]         mean of that minimum distance over all intrusion steps of all epi
 unsafe [%]     IGP's measure: a run is unsafe if it collides, or if at some step a human has
                ``‖p_r − p_h‖ < 1.0 m`` while ``(p_r − p_h)·(v_r − v_h) ≤ 0`` (nobody is opening the gap, IGP's
                emergency-stop rule). Reported overall and per ρ̄ bin of 0.1 p/m².
+unsafe steps   per episode ``100 · (#steps meeting that emergency-stop rule) / n``, averaged over episodes
+[%]            (Student-t). The run-level rate saturates wherever near passes are routine (the 20-human
+               circle crossing, dense crowds); the share of steps still ranks methods there.
 =============  ==============================================================================================
 
 All per-step quantities use the post-step (returned) state, step t = 1..n; the reset state only enters the
 path length (as ``p_r(0)``). Every aggregate carries a 95 % confidence interval from
 :mod:`crowdgrid.envs.stats`: Wilson intervals for the shares (SR, CR, TR, unsafe), Student-t / normal
-intervals for the means (NT, PL, ITR, SD, ρ̄). SD pools correlated steps within episodes, so its interval is
-optimistic (as the pooled definition is).
+intervals for the means (NT, PL, ITR, SD, ρ̄, unsafe steps). SD pools correlated steps within episodes, so
+its interval is optimistic (as the pooled definition is).
 
 Design: pure functions over arrays (:func:`future_min_distance`, :func:`local_density`,
 :func:`emergency_steps`, :func:`path_length`, :func:`episode_record`), a small incremental
@@ -234,6 +237,8 @@ class EpisodeRecord:
     """Undiscounted sum of rewards (NaN if not recorded)."""
     episode_cost: float = math.nan
     """Undiscounted sum of ``infos["cost"]`` (NaN if not recorded)."""
+    emergency_steps: int | None = None
+    """Steps meeting IGP's emergency-stop rule (``None`` if not recorded)."""
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -252,6 +257,11 @@ class EpisodeRecord:
     def itr(self) -> float:
         """Intrusion time ratio of this episode [%] (NaN if unavailable)."""
         return 100.0 * self.intrusion_steps / self.steps if self.itr_available else math.nan
+
+    @property
+    def unsafe_step_share(self) -> float:
+        """Share of this episode's steps meeting IGP's emergency-stop rule [%] (NaN if not recorded)."""
+        return math.nan if self.emergency_steps is None else 100.0 * self.emergency_steps / self.steps
 
 
 def episode_record(
@@ -322,6 +332,7 @@ def episode_record(
         seed=seed,
         episode_return=float(rew.sum()) if rew is not None else math.nan,
         episode_cost=float(cst.sum()) if cst is not None else math.nan,
+        emergency_steps=int(emerg.sum()) if emerg is not None else None,
     )
 
 
@@ -454,7 +465,8 @@ def summarize(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
     """Aggregate episodes into the paper's metrics, each a 95 % :class:`Estimate` in table units.
 
     Keys: ``SR``, ``CR``, ``TR`` [%] (Wilson), ``NT`` [s], ``PL`` [m], ``ITR`` [%], ``SD`` [m] (t / normal),
-    ``density`` ρ̄ [p/m²], ``unsafe`` [%] (Wilson), ``return`` and ``cost`` (per-episode sums).
+    ``density`` ρ̄ [p/m²], ``unsafe`` [%] (Wilson), ``unsafe_steps`` [%] (t, over the episodes that recorded
+    it; NaN if none did), ``return`` and ``cost`` (per-episode sums).
     ``n`` of each estimate is its sample count (episodes; successful episodes for NT; intrusion steps for SD).
     With no successful episode NT is the time limit with ``n = 0``; with no intrusion step SD is NaN.
     """
@@ -476,6 +488,7 @@ def summarize(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
     out["SD"] = mean_ci([d for r in records if r.itr_available for d in r.intrusion_distances])
     out["density"] = mean_ci([r.density for r in records])
     out["unsafe"] = _scaled(proportion_ci(sum(r.unsafe for r in records), n), 100.0)
+    out["unsafe_steps"] = mean_ci([r.unsafe_step_share for r in records])
     out["return"] = mean_ci([r.episode_return for r in records])
     out["cost"] = mean_ci([r.episode_cost for r in records])
     return out

@@ -8,13 +8,24 @@ seeds for every method, and reports
 
 * the unsafe-run rate [%] (IGP's measure: a collision, or a step with a human closer
   than 1 m while nobody opens the gap; Wilson 95 % interval);
+* the unsafe-step share [%]: the share of an episode's steps that meet that rule, averaged over episodes
+  (Student-t). The run-level rate saturates near 100 % once close passes are routine; the share still
+  ranks the methods there;
 * the time to goal NT [s] over successful runs (Student-t 95 % interval; the time limit when none succeeds);
 * SR / CR / TR [%], the measured local density ρ̄ [p/m²] and the planner's decisions per second (CPU time).
 
+Each (method, density) evaluation is stored as it finishes, as ``episodes/<method>_rho<ρ>.json`` under
+``--out`` (the episode records, the episode seeds and the decision rate). A rerun with the same ``--out``
+loads what is stored instead of evaluating it again, so a killed study resumes where it stopped, and
+methods can run in separate processes (one ``--planners`` / ``--policy`` subset each, same ``--out``); a
+last call naming every method then writes the joint table and plot. A stored evaluation with other
+episode counts or seeds is evaluated again.
+
 It writes ``dense_study.md`` / ``dense_study.csv`` (one row per method and density) and ``dense_study.png``
-(two panels, one line per method with 95 % error bars) under ``--out``. What the seed reports, to compare
-with: the reactive planner stalls above ≈ 0.55 p/m² (no run completed there), and mgIGP is ≈ 3× safer than
-the non-cooperative planner (unsafe 0.19 vs 0.63 overall; Fig. 5a).
+(unsafe-run rate, unsafe-step share, collision rate and time to goal against density, one line per method
+with 95 % error bars) under ``--out``. What the seed reports, to compare with: the reactive planner stalls
+above ≈ 0.55 p/m² (no run completed there), and mgIGP is ≈ 3× safer than the non-cooperative planner
+(unsafe 0.19 vs 0.63 overall; Fig. 5a).
 
 Usage::
 
@@ -27,14 +38,17 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
+import re
 import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from crowdgrid.envs.evaluation import evaluate
-from crowdgrid.envs.metrics import metrics_table
+from crowdgrid.envs.metrics import EpisodeRecord, metrics_table, summarize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from crowd_seed_planners import PLANNERS, TimedPlanner, build  # noqa: E402
@@ -60,29 +74,59 @@ class Args:
     """Output folder."""
 
 
+def stored_path(out: Path, method: str, rho: float) -> Path:
+    """Where the evaluation of ``method`` at density ``rho`` is stored under ``out``."""
+    return out / "episodes" / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', method)}_rho{rho:.2f}.json"
+
+
+def evaluate_stored(name: str, rho: float, args: Args) -> tuple[str, list[EpisodeRecord], float]:
+    """(method label, episode records, decisions/s) of ``name`` at ``rho``: loaded from ``--out`` if stored
+    with the same episodes and seeds, else evaluated and stored."""
+    method, policy, env_config = build(name, ENV_ID)
+    path = stored_path(args.out, method, rho)
+    if path.is_file():
+        stored = json.loads(path.read_text())
+        if stored["episodes"] == args.episodes and stored["seeds"] == list(args.seeds):
+            records = [EpisodeRecord(**{**r, "intrusion_distances": tuple(r["intrusion_distances"])})
+                       for r in stored["records"]]  # fmt: skip
+            print(f"{method:>11} rho {rho:.2f}: loaded {path}", flush=True)
+            return method, records, stored["decisions_per_second"]
+    timed = TimedPlanner(policy, method)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = evaluate(ENV_ID, timed, args.episodes, tuple(args.seeds), name=method,
+                       **{**env_config, "density": rho})  # fmt: skip
+    s = res.summary
+    print(f"{method:>11} rho {rho:.2f}: unsafe {s['unsafe'].mean:5.1f} %  unsafe steps "
+          f"{s['unsafe_steps'].mean:5.1f} %  SR {s['SR'].mean:5.1f} %  NT {s['NT'].mean:5.1f} s  "
+          f"({res.wall_time:.0f} s)", flush=True)  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    stored = {"method": method, "density": rho, "episodes": args.episodes, "seeds": list(args.seeds),
+              "decisions_per_second": timed.decisions_per_second, "wall_time": res.wall_time,
+              "records": [dataclasses.asdict(r) for r in res.records]}  # fmt: skip
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(stored))
+    tmp.replace(path)  # whole or absent: a killed run leaves no half-written evaluation
+    return method, list(res.records), timed.decisions_per_second
+
+
 def run(args: Args) -> list[dict[str, object]]:
     rows = []
     for name in [*args.planners, *args.policy]:
         for rho in args.densities:
-            method, policy, env_config = build(name, ENV_ID)
-            timed = TimedPlanner(policy, method)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                res = evaluate(ENV_ID, timed, args.episodes, tuple(args.seeds), name=method,
-                               **{**env_config, "density": rho})  # fmt: skip
-            s = res.summary
+            method, records, rate = evaluate_stored(name, rho, args)
+            s = summarize(records)
             rows.append({
-                "method": method, "density": f"{rho:.2f}", "episodes": len(res.records),
-                "unsafe": s["unsafe"], "NT": s["NT"], "SR": s["SR"], "CR": s["CR"], "TR": s["TR"],
-                "rho_bar": s["density"], "decisions/s": f"{timed.decisions_per_second:.1f}",
+                "method": method, "density": f"{rho:.2f}", "episodes": len(records),
+                "unsafe": s["unsafe"], "unsafe_steps": s["unsafe_steps"], "NT": s["NT"], "SR": s["SR"],
+                "CR": s["CR"], "TR": s["TR"], "rho_bar": s["density"], "decisions/s": f"{rate:.1f}",
             })  # fmt: skip
-            print(f"{method:>11} rho {rho:.2f}: unsafe {s['unsafe'].mean:5.1f} %  SR {s['SR'].mean:5.1f} %  "
-                  f"NT {s['NT'].mean:5.1f} s  ({res.wall_time:.0f} s)", flush=True)  # fmt: skip
     return rows
 
 
 def plot(rows: list[dict[str, object]], path: Path) -> None:
-    """Two panels (unsafe-run rate, time to goal) against density, one line per method with 95 % bars."""
+    """Four panels (unsafe-run rate, unsafe-step share, collision rate, time to goal) against density, one
+    line per method with 95 % bars."""
     try:
         import matplotlib
 
@@ -90,21 +134,25 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError as exc:
         raise ImportError('plotting needs matplotlib: pip install "crowdgrid[viz]"') from exc
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    panels = (
+        ("unsafe", "unsafe runs [%]", "Unsafe runs (cf. IGP Fig. 5)"),
+        ("unsafe_steps", "unsafe steps [% of the run]", "Share of steps under the unsafe rule"),
+        ("CR", "collisions [% of runs]", "Collisions"),
+        ("NT", "time to goal [s] (successful runs)", "Efficiency (cf. IGP Fig. 6)"),
+    )
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    axes = axes.ravel()
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
         x = [float(r["density"]) for r in mine]
-        for ax, key in zip(axes, ("unsafe", "NT")):
+        for ax, (key, _, _) in zip(axes, panels):
             est = [r[key] for r in mine]
             y = [e.mean for e in est]
             err = [[e.mean - e.low if math.isfinite(e.low) else 0 for e in est],
                    [e.high - e.mean if math.isfinite(e.high) else 0 for e in est]]  # fmt: skip
             ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
-    axes[0].set(
-        xlabel="crowd density ρ [people/m²]", ylabel="unsafe runs [%]", title="Safety (cf. IGP Fig. 5)"
-    )
-    axes[1].set(xlabel="crowd density ρ [people/m²]", ylabel="time to goal [s] (successful runs)",
-                title="Efficiency (cf. IGP Fig. 6)")  # fmt: skip
+    for ax, (_, ylabel, title) in zip(axes, panels):
+        ax.set(xlabel="crowd density ρ [people/m²]", ylabel=ylabel, title=title)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

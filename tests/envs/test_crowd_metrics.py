@@ -141,6 +141,24 @@ def test_unsafe_flag_and_density_bins():
         unsafe_by_density([safe], bin_width=0.0)
 
 
+def test_unsafe_step_share_ranks_runs_the_run_level_flag_cannot():
+    # both runs are unsafe, but one is in the emergency condition on 1 of 4 steps and the other on 3 of 4
+    brief = episode_record("success", _line(4), DT, LIMIT, density=[0.1] * 4, emergency=[0, 1, 0, 0])
+    long = episode_record("success", _line(4), DT, LIMIT, density=[0.1] * 4, emergency=[1, 1, 0, 1])
+    assert brief.unsafe and long.unsafe
+    assert (brief.emergency_steps, long.emergency_steps) == (1, 3)
+    assert (brief.unsafe_step_share, long.unsafe_step_share) == pytest.approx((25.0, 75.0))
+    # a record that did not track the rule (no emergency array) is left out of the mean, not counted as 0
+    untracked = episode_record("success", _line(4), DT, LIMIT)
+    assert untracked.emergency_steps is None and math.isnan(untracked.unsafe_step_share)
+    s = summarize([brief, long, untracked])
+    assert s["unsafe"].mean == pytest.approx(200 / 3)
+    assert s["unsafe_steps"].mean == pytest.approx(50.0) and s["unsafe_steps"].n == 2
+    half = sps.t.ppf(0.975, 1) * np.std([25.0, 75.0], ddof=1) / math.sqrt(2)
+    assert s["unsafe_steps"].half_width == pytest.approx(half)
+    assert math.isnan(summarize([untracked])["unsafe_steps"].mean)
+
+
 def _wilson(k: int, n: int) -> tuple[float, float]:
     z = sps.norm.ppf(0.975)
     p = k / n

@@ -1,0 +1,48 @@
+"""examples/dense_crowd_study.py: a tiny sweep, its stored evaluations, and resuming from them."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def study():
+    path = ROOT / "examples" / "dense_crowd_study.py"
+    spec = importlib.util.spec_from_file_location("dense_crowd_study", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["dense_crowd_study"] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_tiny_sweep_stores_each_evaluation_and_resumes_from_it(study, tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    argv = ["--planners", "dwa", "--densities", "0.2", "0.4", "--episodes", "2", "--out", str(tmp_path)]
+    study.main(argv)
+    table = (tmp_path / "dense_study.md").read_text()
+    assert (tmp_path / "dense_study.png").stat().st_size > 0
+    csv = (tmp_path / "dense_study.csv").read_text().splitlines()
+    assert csv[0].startswith("method,density,episodes,unsafe,unsafe_low,unsafe_high,unsafe_steps,")
+    assert len(csv) == 3
+    stored = json.loads(study.stored_path(tmp_path, "dwa", 0.4).read_text())
+    assert stored["episodes"] == 2 and stored["seeds"] == [0] and len(stored["records"]) == 2
+    assert all(r["emergency_steps"] is not None for r in stored["records"])
+
+    # a rerun loads both evaluations instead of running them: same table, no evaluate call
+    def refuse(*args, **kwargs):
+        raise AssertionError("a stored evaluation was run again")
+
+    monkeypatch.setattr(study, "evaluate", refuse)
+    study.main(argv)
+    assert (tmp_path / "dense_study.md").read_text() == table
+
+    # another episode count is not what is stored: it is evaluated again
+    with pytest.raises(AssertionError, match="run again"):
+        study.main([*argv[:-4], "--episodes", "3", "--out", str(tmp_path)])
