@@ -17,6 +17,9 @@ Usage::
     # with the shipped RL policy and the ORCA / SF robots in the same table
     nice -n 19 python examples/crowd_seed_planners.py --planners lbsgd igp mgigp gp-noncoop dwa mpc orca sf \
         --policy pretrained:ours-cv
+    # the cooperation assumption: the same planners when the humans see the robot and avoid it
+    nice -n 19 python examples/crowd_seed_planners.py --planners igp dwa lbsgd --episodes 100 \
+        --settings default --robot-visible
     # reduced check (what fits a shared 2-core machine)
     nice -n 19 python examples/crowd_seed_planners.py --episodes 20 --seeds 0 --settings default
 """
@@ -65,6 +68,8 @@ class Args:
     """RL checkpoints or ``pretrained:NAME`` to evaluate on the same seeds."""
     out: Path = Path("runs/crowd_seed_planners")
     """Output folder (``planners.md`` / ``planners.csv``)."""
+    robot_visible: bool = False
+    """Let the simulated humans see and avoid the robot (CrowdNav++ and the seed paper hide it)."""
 
 
 class TimedPlanner:
@@ -114,8 +119,11 @@ def run(args: Args) -> list[dict[str, object]]:
     rows: list[dict[str, object]] = []
     for setting in args.settings:
         label, env_id = SETTINGS[setting]
+        label += ", robot visible" if args.robot_visible else ""
         for name in [*args.planners, *args.policy]:
             method, policy, env_config = build(name, env_id)
+            if args.robot_visible:
+                env_config = {**env_config, "robot_visible": True}
             timed = TimedPlanner(policy, method)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # IGP's low-ESS warnings are counted instead
@@ -133,7 +141,7 @@ def run(args: Args) -> list[dict[str, object]]:
                 f"  {timed.decisions_per_second:7.1f} decisions/s  ({res.wall_time:.0f} s)",
                 flush=True,
             )
-            if name == "mpc" and setting in PAPER_MPC:
+            if name == "mpc" and setting in PAPER_MPC and not args.robot_visible:
                 paper = {"setting": label, "method": "MPC (paper)", "episodes": 1250}
                 paper.update({c: f"{v:.2f}" for c, v in zip(METRIC_COLUMNS, PAPER_MPC[setting])})
                 rows.append(paper)
@@ -149,6 +157,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--planners", nargs="*", default=d.planners)
     p.add_argument("--policy", nargs="*", default=d.policy)
     p.add_argument("--out", type=Path, default=d.out)
+    p.add_argument(
+        "--robot-visible", action="store_true", help="the simulated humans see and avoid the robot"
+    )
     args = Args(**vars(p.parse_args(argv)))
     rows = run(args)
     columns = ["setting", "method", "episodes", *METRIC_COLUMNS, "unsafe", "decisions/s", "low-ESS steps"]
