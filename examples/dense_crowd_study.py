@@ -31,6 +31,8 @@ Usage::
 
     # the full sweep: 10 densities x 100 episodes per method (needs matplotlib: crowdgrid[viz])
     nice -n 19 python examples/dense_crowd_study.py --policy pretrained:ours-cv
+    # a costly planner on fewer episodes, in a second process writing to the same folder
+    nice -n 19 python examples/dense_crowd_study.py --planners gp-noncoop --method-episodes gp-noncoop=40
     # reduced check
     nice -n 19 python examples/dense_crowd_study.py --densities 0.2 0.5 0.8 --episodes 3
 """
@@ -64,6 +66,8 @@ class Args:
     """Crowd densities ρ [people/m²]."""
     episodes: int = 100
     """Episodes per density, test seed and method."""
+    method_episodes: dict[str, int] = field(default_factory=dict)
+    """Per-method exceptions to ``episodes`` (``--method-episodes gp-noncoop=40``), for costly planners."""
     seeds: list[int] = field(default_factory=lambda: [0])
     """Test seeds."""
     planners: list[str] = field(default_factory=lambda: list(PLANNERS))
@@ -83,10 +87,11 @@ def evaluate_stored(name: str, rho: float, args: Args) -> tuple[str, list[Episod
     """(method label, episode records, decisions/s) of ``name`` at ``rho``: loaded from ``--out`` if stored
     with the same episodes and seeds, else evaluated and stored."""
     method, policy, env_config = build(name, ENV_ID)
+    episodes = args.method_episodes.get(name, args.episodes)
     path = stored_path(args.out, method, rho)
     if path.is_file():
         stored = json.loads(path.read_text())
-        if stored["episodes"] == args.episodes and stored["seeds"] == list(args.seeds):
+        if stored["episodes"] == episodes and stored["seeds"] == list(args.seeds):
             records = [EpisodeRecord(**{**r, "intrusion_distances": tuple(r["intrusion_distances"])})
                        for r in stored["records"]]  # fmt: skip
             print(f"{method:>11} rho {rho:.2f}: loaded {path}", flush=True)
@@ -94,14 +99,14 @@ def evaluate_stored(name: str, rho: float, args: Args) -> tuple[str, list[Episod
     timed = TimedPlanner(policy, method)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = evaluate(ENV_ID, timed, args.episodes, tuple(args.seeds), name=method,
+        res = evaluate(ENV_ID, timed, episodes, tuple(args.seeds), name=method,
                        **{**env_config, "density": rho})  # fmt: skip
     s = res.summary
     print(f"{method:>11} rho {rho:.2f}: unsafe {s['unsafe'].mean:5.1f} %  unsafe steps "
           f"{s['unsafe_steps'].mean:5.1f} %  SR {s['SR'].mean:5.1f} %  NT {s['NT'].mean:5.1f} s  "
           f"({res.wall_time:.0f} s)", flush=True)  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
-    stored = {"method": method, "density": rho, "episodes": args.episodes, "seeds": list(args.seeds),
+    stored = {"method": method, "density": rho, "episodes": episodes, "seeds": list(args.seeds),
               "decisions_per_second": timed.decisions_per_second, "wall_time": res.wall_time,
               "records": [dataclasses.asdict(r) for r in res.records]}  # fmt: skip
     tmp = path.with_suffix(".tmp")
@@ -164,11 +169,20 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--densities", type=float, nargs="+", default=d.densities)
     p.add_argument("--episodes", type=int, default=d.episodes)
+    p.add_argument("--method-episodes", nargs="*", default=[], metavar="NAME=N",
+                   help="episodes per density and seed for one method (default: --episodes)")  # fmt: skip
     p.add_argument("--seeds", type=int, nargs="+", default=d.seeds)
     p.add_argument("--planners", nargs="*", default=d.planners)
     p.add_argument("--policy", nargs="*", default=d.policy)
     p.add_argument("--out", type=Path, default=d.out)
-    args = Args(**vars(p.parse_args(argv)))
+    ns = p.parse_args(argv)
+    method_episodes = {}
+    for item in ns.method_episodes:
+        name, _, count = item.partition("=")
+        if not count.isdigit() or int(count) < 1:
+            p.error(f"--method-episodes: {item!r} must be NAME=N with an integer N >= 1")
+        method_episodes[name] = int(count)
+    args = Args(**{**vars(ns), "method_episodes": method_episodes})
     rows = run(args)
     args.out.mkdir(parents=True, exist_ok=True)
     table = metrics_table(rows)

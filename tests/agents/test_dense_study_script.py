@@ -46,3 +46,17 @@ def test_tiny_sweep_stores_each_evaluation_and_resumes_from_it(study, tmp_path, 
     # another episode count is not what is stored: it is evaluated again
     with pytest.raises(AssertionError, match="run again"):
         study.main([*argv[:-4], "--episodes", "3", "--out", str(tmp_path)])
+
+
+def test_method_episodes_overrides_one_method_and_rejects_bad_counts(study, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    study.main(["--planners", "dwa", "lbsgd", "--densities", "0.3", "--episodes", "2",
+                "--method-episodes", "dwa=1", "--out", str(tmp_path)])  # fmt: skip
+    assert json.loads(study.stored_path(tmp_path, "dwa", 0.3).read_text())["episodes"] == 1
+    assert json.loads(study.stored_path(tmp_path, "lbsgd", 0.3).read_text())["episodes"] == 2
+    for bad in ("dwa", "dwa=0", "dwa=x"):
+        with pytest.raises(SystemExit) as exit_info:
+            study.main(["--planners", "dwa", "--method-episodes", bad, "--out", str(tmp_path / "bad")])
+        assert exit_info.value.code == 2
+        assert "--method-episodes" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
