@@ -1,24 +1,21 @@
-"""examples/crowd_seed_planners.py: a tiny run's table, and ``--robot-visible`` reaching the env."""
+"""examples/crowd_seed_planners.py (a tiny run's table, ``--robot-visible`` reaching the env) and
+examples/dense_crowd_study.py (a tiny sweep, its stored evaluations, resuming from them)."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
+import json
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+
+@pytest.fixture(scope="module")
+def script(load_example):
+    return load_example("crowd_seed_planners")
 
 
 @pytest.fixture(scope="module")
-def script():
-    path = ROOT / "examples" / "crowd_seed_planners.py"
-    spec = importlib.util.spec_from_file_location("crowd_seed_planners", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["crowd_seed_planners"] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+def study(load_example):
+    return load_example("dense_crowd_study")
 
 
 def test_tiny_run_writes_the_table(script, tmp_path):
@@ -46,3 +43,43 @@ def test_robot_visible_reaches_the_env_and_drops_the_paper_row(script, tmp_path,
     visible = (tmp_path / "visible" / "planners.md").read_text()
     assert "MPC (paper)" in hidden and "MPC (paper)" not in visible  # the paper hides the robot
     assert visible.count("in-dist., robot visible") == 2
+
+
+def test_tiny_sweep_stores_each_evaluation_and_resumes_from_it(study, tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    argv = ["--planners", "dwa", "--densities", "0.2", "0.4", "--episodes", "2", "--out", str(tmp_path)]
+    study.main(argv)
+    table = (tmp_path / "dense_study.md").read_text()
+    assert (tmp_path / "dense_study.png").stat().st_size > 0
+    csv = (tmp_path / "dense_study.csv").read_text().splitlines()
+    assert csv[0].startswith("method,density,episodes,unsafe,unsafe_low,unsafe_high,unsafe_steps,")
+    assert len(csv) == 3
+    stored = json.loads(study.stored_path(tmp_path, "dwa", 0.4).read_text())
+    assert stored["episodes"] == 2 and stored["seeds"] == [0] and len(stored["records"]) == 2
+    assert all(r["emergency_steps"] is not None for r in stored["records"])
+
+    # a rerun loads both evaluations instead of running them: same table, no evaluate call
+    def refuse(*args, **kwargs):
+        raise AssertionError("a stored evaluation was run again")
+
+    monkeypatch.setattr(study, "evaluate", refuse)
+    study.main(argv)
+    assert (tmp_path / "dense_study.md").read_text() == table
+
+    # another episode count is not what is stored: it is evaluated again
+    with pytest.raises(AssertionError, match="run again"):
+        study.main([*argv[:-4], "--episodes", "3", "--out", str(tmp_path)])
+
+
+def test_method_episodes_overrides_one_method_and_rejects_bad_counts(study, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    study.main(["--planners", "dwa", "lbsgd", "--densities", "0.3", "--episodes", "2",
+                "--method-episodes", "dwa=1", "--out", str(tmp_path)])  # fmt: skip
+    assert json.loads(study.stored_path(tmp_path, "dwa", 0.3).read_text())["episodes"] == 1
+    assert json.loads(study.stored_path(tmp_path, "lbsgd", 0.3).read_text())["episodes"] == 2
+    for bad in ("dwa", "dwa=0", "dwa=x"):
+        with pytest.raises(SystemExit) as exit_info:
+            study.main(["--planners", "dwa", "--method-episodes", bad, "--out", str(tmp_path / "bad")])
+        assert exit_info.value.code == 2
+        assert "--method-episodes" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
