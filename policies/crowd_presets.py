@@ -49,7 +49,9 @@ change only what two CPU cores limit:
 * default budget 2·10⁶ env steps (the seed's is 2·10⁷).
 
 The shipped checkpoints (``pretrained:ours-cv``, ``pretrained:rl_aci-cv``, ``pretrained:rl_no_aci-cv``)
-were trained with these defaults; each ``info.json`` records its command.
+were trained with these defaults, ``ours-cv`` with a tenth of the learning rate for its last 1 M of 7 M
+steps (a late, lower rate lifts its greedy success from ≈ 88 % to 93 %); each ``info.json`` records its
+commands.
 """
 
 from __future__ import annotations
