@@ -153,8 +153,9 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
         for ax, (key, _, _) in zip(axes, panels):
             est = [r[key] for r in mine]
             y = [e.mean for e in est]
-            err = [[e.mean - e.low if math.isfinite(e.low) else 0 for e in est],
-                   [e.high - e.mean if math.isfinite(e.high) else 0 for e in est]]  # fmt: skip
+            # clipped at 0: a Wilson bound at 0 % or 100 % can sit a rounding error inside its mean
+            err = [[max(e.mean - e.low, 0.0) if math.isfinite(e.low) else 0 for e in est],
+                   [max(e.high - e.mean, 0.0) if math.isfinite(e.high) else 0 for e in est]]  # fmt: skip
             ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
     for ax, (_, ylabel, title) in zip(axes, panels):
         ax.set(xlabel="crowd density ρ [people/m²]", ylabel=ylabel, title=title)

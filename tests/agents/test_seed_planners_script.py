@@ -83,3 +83,15 @@ def test_method_episodes_overrides_one_method_and_rejects_bad_counts(study, tmp_
         assert exit_info.value.code == 2
         assert "--method-episodes" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_dense_plot_accepts_bounds_a_rounding_error_inside_the_mean(study, tmp_path):
+    pytest.importorskip("matplotlib")
+    from crowdgrid.envs.stats import Estimate
+
+    # what a Wilson interval at 100 % can give: the upper bound a rounding error below the mean
+    edge = Estimate(100.0, 94.0, 99.99999999999999, 100)
+    row = {"method": "x", "unsafe": edge, "unsafe_steps": edge, "CR": Estimate(0.0, 1e-17, 3.7, 100),
+           "NT": Estimate(50.0, 50.0, 50.0, 0)}  # fmt: skip
+    study.plot([{**row, "density": "0.10"}, {**row, "density": "0.20"}], tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 0
