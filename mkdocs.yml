@@ -65,6 +65,6 @@ nav:
       - Crowd training at the seed's SGD rate: results/crowd-training-sgd-steps.md
       - "Crowd training: the three variants at 2 M steps": results/crowd-training-variants.md
       - "Crowd training: the three variants at 5 M steps": results/crowd-training-5m.md
-      - "Crowd training: lr ÷ 10 after 5 M steps": results/crowd-training-lr-decay.md
+      - "Crowd training: lr ÷ 10 late in training": results/crowd-training-lr-decay.md
       - Dense-crowd study: results/crowd-dense-study.md
       - Reliability (kills, soak, config fuzz): results/reliability.md
