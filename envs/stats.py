@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Estimate", "format_table", "mean_ci", "proportion_ci"]
+__all__ = ["Estimate", "error_bars", "format_table", "mean_ci", "proportion_ci"]
 
 _Z95 = 1.959963984540054
 
@@ -38,6 +38,18 @@ class Estimate:
         if self.n == 0 or not math.isfinite(self.mean):
             return "n/a"
         return f"{self.mean * scale:.{digits}f} ± {self.half_width * scale:.{digits}f}"
+
+
+def error_bars(estimates: Sequence[Estimate]) -> list[list[float]]:
+    """Matplotlib ``yerr`` for ``estimates``: ``[lower lengths, upper lengths]``, each ``mean − low`` /
+    ``high − mean`` clipped at 0 (a Wilson bound at 0 % or 100 %, or a zero-width interval, can sit a
+    rounding error inside its mean) and 0 where the mean or the bound is undefined."""
+
+    def gap(a: float, b: float) -> float:
+        d = a - b
+        return d if math.isfinite(d) and d > 0 else 0.0
+
+    return [[gap(e.mean, e.low) for e in estimates], [gap(e.high, e.mean) for e in estimates]]
 
 
 def mean_ci(values: Sequence[float] | np.ndarray) -> Estimate:

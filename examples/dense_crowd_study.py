@@ -42,15 +42,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import re
 import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from crowdgrid.envs.atomic import write_text_atomic
 from crowdgrid.envs.evaluation import evaluate
 from crowdgrid.envs.metrics import EpisodeRecord, metrics_table, summarize
+from crowdgrid.envs.stats import error_bars
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from crowd_seed_planners import PLANNERS, TimedPlanner, build  # noqa: E402
@@ -109,9 +110,7 @@ def evaluate_stored(name: str, rho: float, args: Args) -> tuple[str, list[Episod
     stored = {"method": method, "density": rho, "episodes": episodes, "seeds": list(args.seeds),
               "decisions_per_second": timed.decisions_per_second, "wall_time": res.wall_time,
               "records": [dataclasses.asdict(r) for r in res.records]}  # fmt: skip
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(stored))
-    tmp.replace(path)  # whole or absent: a killed run leaves no half-written evaluation
+    write_text_atomic(path, json.dumps(stored))  # whole or absent: a killed run leaves no torn evaluation
     return method, list(res.records), timed.decisions_per_second
 
 
@@ -152,11 +151,7 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
         x = [float(r["density"]) for r in mine]
         for ax, (key, _, _) in zip(axes, panels):
             est = [r[key] for r in mine]
-            y = [e.mean for e in est]
-            # clipped at 0: a Wilson bound at 0 % or 100 % can sit a rounding error inside its mean
-            err = [[max(e.mean - e.low, 0.0) if math.isfinite(e.low) else 0 for e in est],
-                   [max(e.high - e.mean, 0.0) if math.isfinite(e.high) else 0 for e in est]]  # fmt: skip
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
+            ax.errorbar(x, [e.mean for e in est], yerr=error_bars(est), marker="o", capsize=3, label=method)
     for ax, (_, ylabel, title) in zip(axes, panels):
         ax.set(xlabel="crowd density ρ [people/m²]", ylabel=ylabel, title=title)
     axes[0].legend(fontsize=8)

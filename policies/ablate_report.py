@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from crowdgrid.envs.atomic import atomic_path, write_text_atomic
-from crowdgrid.envs.stats import Estimate, mean_ci, proportion_ci
+from crowdgrid.envs.stats import Estimate, error_bars, mean_ci, proportion_ci
 from crowdgrid.policies.ablate_plan import (
     EVAL_SEED0,
     AblationFailed,
@@ -335,12 +335,6 @@ def final_series(
     return out
 
 
-def _gap(a: float, b: float) -> float:
-    """``a - b`` as an error-bar length: never negative, 0 where either end is undefined."""
-    d = a - b
-    return d if math.isfinite(d) and d > 0 else 0.0
-
-
 def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path: Path) -> Path:
     """Write ``final.png``: success, illegal moves and return of the greedy evaluation against ``axis``, one
     line per combination of the other varying fields, with 95 % error bars (over seeds; over episodes with
@@ -356,8 +350,7 @@ def plot_final(study: Study, rows: Sequence[Mapping[str, Any]], axis: str, path:
         series = final_series(study, rows, axis, metric)
         for others, x, est in series:
             mean = [e.mean for e in est]
-            # Clipped at 0: rounding can put a zero-width interval's end a hair inside the mean.
-            err = [[_gap(e.mean, e.low) for e in est], [_gap(e.high, e.mean) for e in est]]
+            err = error_bars(est)
             label = setting_label(others) if others else None
             ax.errorbar(x, mean, yerr=err, marker="o", ms=4, capsize=3, lw=1.4, label=label)
         ax.set_xlabel(axis)

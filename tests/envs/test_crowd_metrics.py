@@ -272,3 +272,14 @@ def test_table_markdown_and_csv():
     assert float(values["SD"]) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="fmt"):
         metrics_table([row], fmt="html")
+
+
+def test_error_bars_are_interval_lengths_clipped_at_zero():
+    from crowdgrid.envs.stats import Estimate, error_bars, proportion_ci
+
+    ordinary = Estimate(0.5, 0.25, 0.875, 10)
+    edge = Estimate(1.0, 0.7, 1.0 - 1e-16, 10)  # an upper bound a rounding error inside its mean
+    undefined = Estimate(math.nan, math.nan, math.nan, 0)
+    lower, upper = error_bars([ordinary, edge, undefined, proportion_ci(10, 10)])
+    assert lower[:3] == pytest.approx([0.25, 0.3, 0.0]) and upper[:3] == [0.375, 0.0, 0.0]
+    assert min(lower + upper) >= 0.0 and upper[3] == pytest.approx(0.0, abs=1e-12)
